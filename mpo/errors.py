@@ -1,0 +1,28 @@
+"""The project's exceptions: few, and each message names what is wrong and how to fix it."""
+
+from __future__ import annotations
+
+import difflib
+from typing import Iterable
+
+
+class MPOError(Exception):
+    """Base class of every error this project raises on purpose."""
+
+
+class ConfigError(MPOError, ValueError):
+    """A name, key, hyper-parameter or value that is not valid (objective, recipe, option)."""
+
+
+class InputError(MPOError, ValueError):
+    """A batch or dataset row that lacks what the computation needs, or has the wrong shape."""
+
+
+class FileFormatError(MPOError, ValueError):
+    """A file on disk that is not in the documented format."""
+
+
+def nearest(name: str, choices: Iterable[str]) -> str:
+    """A ' Did you mean ...?' hint for a misspelt name, or '' when nothing is close."""
+    close = difflib.get_close_matches(str(name), sorted(choices), n=1, cutoff=0.5)
+    return f" Did you mean {close[0]!r}?" if close else ""

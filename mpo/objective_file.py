@@ -1,0 +1,65 @@
+"""Objective files: one JSON document that carries an objective (learned parameters included) from
+the MuJoCo bench to an LLM recipe.
+
+    {"format": "mpo-objective", "version": 1,
+     "objective": {"name": ..., "params": {...}},   # Objective.to_dict()
+     "metadata": {...}}                              # free-form: where and how it was found
+
+JSON only: nothing is unpickled. The file is written to a temporary name and renamed, so a crash
+never leaves a half-written file that looks finished.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import ConfigError, FileFormatError
+from .objectives import Objective, objective_from_dict
+
+FORMAT, VERSION = "mpo-objective", 1
+
+
+def save_objective(obj: Objective, path, metadata: Mapping[str, Any] | None = None) -> Path:
+    path = Path(path)
+    doc = {"format": FORMAT, "version": VERSION, "objective": obj.to_dict(), "metadata": dict(metadata or {})}
+    text = json.dumps(doc, indent=1, allow_nan=False)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text + "\n")
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return path
+
+
+def read_objective_file(path) -> dict:
+    """The whole document (objective and metadata), validated."""
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileFormatError(f"{path}: no such objective file") from None
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); objective files are JSON") from None
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise FileFormatError(f"{path}: not an objective file (expected \"format\": \"{FORMAT}\")")
+    if doc.get("version") != VERSION:
+        raise FileFormatError(f"{path}: objective file version {doc.get('version')!r}, this version reads {VERSION}")
+    if "objective" not in doc:
+        raise FileFormatError(f"{path}: missing the 'objective' entry")
+    return doc
+
+
+def load_objective(path) -> Objective:
+    doc = read_objective_file(path)
+    try:
+        return objective_from_dict(doc["objective"])
+    except (ConfigError, FileFormatError) as e:
+        raise FileFormatError(f"{path}: {e}") from None
