@@ -12,31 +12,19 @@ never leaves a half-written file that looks finished.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ConfigError, FileFormatError
 from .objectives import Objective, objective_from_dict
+from .provenance import write_json_atomic
 
 FORMAT, VERSION = "mpo-objective", 1
 
 
 def save_objective(obj: Objective, path, metadata: Mapping[str, Any] | None = None) -> Path:
-    path = Path(path)
     doc = {"format": FORMAT, "version": VERSION, "objective": obj.to_dict(), "metadata": dict(metadata or {})}
-    text = json.dumps(doc, indent=1, allow_nan=False)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return write_json_atomic(path, doc)
 
 
 def read_objective_file(path) -> dict:
