@@ -24,7 +24,10 @@ the margin directly, normalised the same way.
 Non-negativity is max(raw, 0) on the stored raw parameters: exact zeros (so ``init`` reproduces a
 named objective exactly) and antithetic ES perturbations of a zero weight still differ. The
 activations use floors (EPS) and caps so values and gradients stay finite in float32: the
-(x)+ roots and log are floored at EPS, e^x is capped, logit(clip(x)) clips to [EPS, 1 - EPS].
+(x)+ roots and log are floored at EPS, logit(clip(x)) clips to [EPS, 1 - EPS], and the hidden
+pre-activations are clipped to [-Z_MAX, Z_MAX] with e^x capped at e^EXP_CAP, so no unit exceeds about
+1e9 whatever the input (inputs far outside the normalised range saturate the hidden layer; the skip
+terms stay exact).
 """
 
 from __future__ import annotations
@@ -35,10 +38,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import ConfigError, FileFormatError, nearest
-from .numerics import as_float, clip_logp, logit_from_logp, logsigmoid, safe_exp, squash_logp
+from .numerics import as_float, logit_from_logp, logsigmoid
 
 ACTIVATIONS = ("x", "relu_sq", "cube", "relu_sqrt", "relu_cbrt", "relu_log", "exp", "tanh", "logit_clip")
 EPS = 1e-6
+Z_MAX = 1e3
+EXP_CAP = 20.0
 SKIPS = {"g": ("logsigmoid",), "logp": ("log", "logit")}
 # Which named function each skip reproduces, for ``init``.
 INIT_SKIP = {"logsigmoid": "logsigmoid", "identity": None, "log": "log", "logit": "logit"}
@@ -58,7 +63,7 @@ def _activation(xp, name, z):
     if name == "relu_log":
         return xp.log(xp.maximum(z, EPS))
     if name == "exp":
-        return safe_exp(xp, z)
+        return xp.exp(xp.minimum(z, EXP_CAP))
     if name == "tanh":
         return xp.tanh(z)
     if name == "logit_clip":
@@ -114,14 +119,13 @@ class LearnedFunction:
         p = {k: as_float(xp, getattr(self, k), x) for k in ("w_in", "b_in", "w_out", "bias", "skip")}
         w_in, w_out, skip = xp.maximum(p["w_in"], 0.0), xp.maximum(p["w_out"], 0.0), xp.maximum(p["skip"], 0.0)
         xn = (x - self.shift) / self.scale
-        z = xn[..., None] * w_in + p["b_in"]  # (..., hidden)
+        z = xp.clip(xn[..., None] * w_in + p["b_in"], -Z_MAX, Z_MAX)  # (..., hidden)
         per = self.hidden // len(ACTIVATIONS)
         acts = [_activation(xp, name, z[..., i * per : (i + 1) * per]) for i, name in enumerate(ACTIVATIONS)]
         out = xp.sum(xp.concat(acts, axis=-1) * w_out, axis=-1) + p["bias"]
         if self.role == "g":
             return out + skip[0] * logsigmoid(xp, x)
-        lp = squash_logp(xp, x) if squash else clip_logp(xp, x)
-        return out + skip[0] * x + skip[1] * logit_from_logp(xp, lp)
+        return out + skip[0] * x + skip[1] * logit_from_logp(xp, x, squash)
 
     # -- parameters as a flat vector (what an ES searches) and back ---------------------------
     def flat(self) -> np.ndarray:

@@ -15,8 +15,9 @@ Two kinds of map:
   For l >= LOGP_MAX (a density above 1, or a probability within 1e-6 of one) they are evaluated at
   LOGP_MAX: the value saturates and the gradient through that pair is zero there. With
   ``squash=True`` (the objectives' ``squash_density`` option) they are evaluated at
-  log(d / (1 + d)) = logsigmoid(l) instead: strictly increasing in l everywhere and equal to l up
-  to e^l on long trajectories. Constant offsets of phi^-1 are dropped where the thesis drops them
+  p = d / (1 + d), d = e^l, instead: log p = logsigmoid(l) and log(1 - p) = logsigmoid(-l) exactly,
+  strictly increasing in l everywhere and equal to pi up to pi^2 on long trajectories (so the
+  squashed logit is exactly l). Constant offsets of phi^-1 are dropped where the thesis drops them
   (they cancel in every MPO objective, which uses differences of u).
 """
 
@@ -27,7 +28,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
 from .errors import ConfigError, nearest
-from .numerics import clip_logp, logit_from_logp, safe_exp, squash_logp
+from .numerics import prob_logs, safe_exp
 
 
 @dataclass(frozen=True)
@@ -36,38 +37,38 @@ class _MapDef:
     mirror_map: str  # h_phi
     probability_domain: bool
     params: Mapping[str, float]  # defaults
-    u: Callable[..., Any]  # (xp, l, **params) -> phi^-1(exp(l))
+    u: Callable[..., Any]  # (xp, log p, log(1 - p) or None, **params) -> phi^-1(p)
     check: Callable[[Mapping[str, float]], str | None] = lambda p: None
 
 
-def _u_log(xp, l):
+def _u_log(xp, l, l1m):
     return l
 
 
-def _u_logit(xp, l):
-    return logit_from_logp(xp, l)
+def _u_logit(xp, l, l1m):
+    return l - l1m
 
 
-def _u_l2(xp, l):
+def _u_l2(xp, l, l1m):
     return xp.exp(l)
 
 
-def _u_tsallis(xp, l, q):
+def _u_tsallis(xp, l, l1m, q):
     if q == 1.0:  # the q -> 1 limit is the negative entropy
         return l
     # q/(q-1) p^(q-1); for q < 1 the power of a tiny p is huge: cap the exponent (float32-safe).
     return (q / (q - 1.0)) * safe_exp(xp, (q - 1.0) * l)
 
 
-def _u_sinh(xp, l, b):
+def _u_sinh(xp, l, l1m, b):
     return xp.asinh(xp.exp(l - math.log(b)))
 
 
-def _u_tanh(xp, l):
-    return 0.5 * logit_from_logp(xp, l)  # artanh(2p - 1) = logit(p) / 2
+def _u_tanh(xp, l, l1m):
+    return 0.5 * (l - l1m)  # artanh(2p - 1) = logit(p) / 2
 
 
-def _u_eps_negentropy(xp, l, eps):
+def _u_eps_negentropy(xp, l, l1m, eps):
     if eps == 0.0:
         return l + 1.0
     return xp.logaddexp(l, math.log(eps) + 0.0 * l) + 1.0  # log(p + eps) + 1
@@ -138,8 +139,9 @@ class MirrorMap:
 
     def __call__(self, xp, logp, squash: bool = False):
         if self.probability_domain:
-            logp = squash_logp(xp, logp) if squash else clip_logp(xp, logp)
-        return MAPS[self.name].u(xp, logp, **self.params)
+            lp, l1mp = prob_logs(xp, logp, squash)
+            return MAPS[self.name].u(xp, lp, l1mp, **self.params)
+        return MAPS[self.name].u(xp, logp, None, **self.params)
 
     def to_dict(self) -> dict:
         return {"name": self.name, **self.params} if self.params else {"name": self.name}

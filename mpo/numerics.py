@@ -47,15 +47,6 @@ def clip_logp(xp, logp):
     return xp.minimum(logp, LOGP_MAX)
 
 
-def squash_logp(xp, logp):
-    """Maps a log-density in R to a log-probability below 0: log(d / (1 + d)) = logsigmoid(l).
-
-    Strictly increasing, equals l up to e^l where l << 0 (long trajectories), and keeps a positive
-    gradient where a continuous density exceeds 1. Opt-in through ``squash_density=True``.
-    """
-    return logsigmoid(xp, logp)
-
-
 def log1mexp(xp, logp):
     """log(1 - e^l) for l < 0 (Maechler 2012): log(-expm1(l)) near 0, log1p(-e^l) further out.
 
@@ -69,10 +60,24 @@ def log1mexp(xp, logp):
     return xp.where(near_zero, xp.log(-xp.expm1(l_near)), xp.log1p(-xp.exp(l_far)))
 
 
-def logit_from_logp(xp, logp):
+def prob_logs(xp, logp, squash: bool = False):
+    """(log p, log(1 - p)) of the probability a probability-domain transform sees.
+
+    clip (default): p = min(pi, e^LOGP_MAX), so a density above 1 saturates (zero gradient there).
+    squash: p = d / (1 + d) with d = e^l, i.e. log p = logsigmoid(l) and log(1 - p) = logsigmoid(-l),
+    both exact, strictly increasing (decreasing) in l for every real l, and log p = l up to e^l on
+    long trajectories.
+    """
+    if squash:
+        return logsigmoid(xp, logp), logsigmoid(xp, -logp)
+    lp = clip_logp(xp, logp)
+    return lp, log1mexp(xp, lp)
+
+
+def logit_from_logp(xp, logp, squash: bool = False):
     """logit(p) = log p - log(1 - p) written in terms of l = log p (no exp that can underflow)."""
-    l = clip_logp(xp, logp)
-    return l - log1mexp(xp, l)
+    lp, l1mp = prob_logs(xp, logp, squash)
+    return lp - l1mp
 
 
 def safe_exp(xp, x):

@@ -12,7 +12,7 @@ Options shared by several objectives:
 * ``length_normalize`` (objectives written with summed log-likelihoods): divide every
   log-likelihood (and reference log-likelihood) by its length before the formula; needs lengths.
 * ``squash_density`` (objectives with probability-domain maps, e.g. ORPO's odds): evaluate those
-  maps at logsigmoid(l) instead of at min(l, LOGP_MAX); see ``mpo.mirror_maps``.
+  maps at p = d / (1 + d), d = e^l, instead of at min(pi, e^LOGP_MAX); see ``mpo.mirror_maps``.
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from .errors import ConfigError, InputError, nearest
 from .learned import LearnedFunction
 from .links import Link
 from .mirror_maps import MirrorMap
-from .numerics import as_float, logit_from_logp, logsigmoid, namespace, sigmoid, squash_logp, clip_logp, stop_gradient
+from .numerics import as_float, logit_from_logp, logsigmoid, namespace, sigmoid, stop_gradient
 from .schedules import SCHEDULES, schedule_value
 
 
@@ -57,7 +57,7 @@ def _nonneg(default, doc):
 
 
 LENGTH_NORMALIZE = Param(False, "bool", "divide log-likelihoods by their lengths first (needs lengths)")
-SQUASH = Param(False, "bool", "probability-domain maps see logsigmoid(l), not min(l, LOGP_MAX)")
+SQUASH = Param(False, "bool", "probability-domain maps see d/(1+d), d = e^l, not min(pi, 1 - 1e-6) (continuous actions)")
 
 
 @dataclass(frozen=True)
@@ -97,12 +97,9 @@ def _cpo(xp, v, p):
     return {"loss": p["alpha"] * sft + po, "sft": sft, "po": po}
 
 
-def _logodds(xp, l, squash):
-    return logit_from_logp(xp, squash_logp(xp, l) if squash else clip_logp(xp, l))
-
-
 def _orpo(xp, v, p):
-    ratio = _logodds(xp, v.lw, p["squash_density"]) - _logodds(xp, v.ll, p["squash_density"])
+    sq = p["squash_density"]
+    ratio = logit_from_logp(xp, v.lw, sq) - logit_from_logp(xp, v.ll, sq)
     sft, po = -v.lw, -logsigmoid(xp, ratio)
     return {"loss": sft + p["lam"] * po, "sft": sft, "po": po, "log_odds_ratio": ratio}
 

@@ -1,0 +1,51 @@
+"""Shared helpers: random preference batches in float64 and conversion to each framework."""
+
+import numpy as np
+import pytest
+
+import mpo
+
+
+def random_batch(seed=0, size=16, low=-40.0, high=-0.05, progress=0.37):
+    rng = np.random.default_rng(seed)
+    lw, ll, rw, rl = (rng.uniform(low, high, size) for _ in range(4))
+    nw, nl = (rng.integers(1, 40, size).astype(np.float64) for _ in range(2))
+    return mpo.PairBatch(lw, ll, rw, rl, nw, nl, progress)
+
+
+def to_torch(batch, requires_grad=True, dtype=None):
+    import torch
+
+    dtype = dtype or torch.float64
+
+    def conv(x, grad):
+        if x is None or isinstance(x, float):
+            return x
+        return torch.tensor(np.asarray(x), dtype=dtype, requires_grad=grad)
+
+    return mpo.PairBatch(*(conv(x, requires_grad and i < 2) for i, x in enumerate(batch)))
+
+
+def to_jax(batch, dtype=None):
+    import jax.numpy as jnp
+
+    dtype = dtype or jnp.float64
+    return mpo.PairBatch(*(x if x is None or isinstance(x, float) else jnp.asarray(x, dtype=dtype) for x in batch))
+
+
+@pytest.fixture
+def jax_x64():
+    """JAX with 64-bit types for this test only (a global switch would change other tests' JAX)."""
+    jax = pytest.importorskip("jax")
+    with jax.enable_x64(True):
+        yield jax
+
+
+# Hyper-parameters that make each objective's terms matter (not the defaults only).
+SAMPLE_HP = {
+    "sft": {}, "dpo": {"beta": 0.3}, "ipo": {"tau": 0.2}, "cpo": {"beta": 0.4, "alpha": 0.7},
+    "orpo": {"lam": 0.8}, "rdpo": {"beta": 0.2, "alpha": 0.05}, "simpo": {"beta": 2.5, "gamma": 0.4},
+    "rrhf": {"lam": 0.6}, "slic": {"lam": 0.3, "delta": 2.0}, "lpo": {"lam": 1.5}, "kto": {"beta": 0.2},
+    "fdpo": {"beta": 0.3}, "mpo_2s": {"beta": 0.2, "phi_inv": {"name": "tsallis", "q": 1.5}},
+    "mpo_1s": {"lam": 0.5, "phi_inv": "sinh"}, "ta_mpo": {"beta": 0.5, "gamma": 0.2, "schedule": "sigmoid"},
+}
