@@ -8,6 +8,8 @@
 from __future__ import annotations
 
 import argparse
+import importlib
+import importlib.util
 import json
 import logging
 import sys
@@ -24,6 +26,8 @@ from .objectives import SPECS, Objective, objective
 from .provenance import run_info, write_json_atomic
 
 log = logging.getLogger("mpo")
+
+FRONT_ENDS = ("llm.cli", "eval.cli", "bench_mujoco.cli")
 
 
 def parse_overrides(items: list[str]) -> dict:
@@ -160,6 +164,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("demo", help="the quick-start job: gradient landscapes of four objectives and the objective table")
     s.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     s.set_defaults(fn=cmd_demo)
+
+    # Each front end adds its own subcommands (mpo train, mpo eval, mpo bench, ...). Their cli modules
+    # import only argparse-level things at import time; the heavy stacks load inside the commands.
+    for module in FRONT_ENDS:
+        if importlib.util.find_spec(module.split(".")[0]) and importlib.util.find_spec(module):
+            importlib.import_module(module).register(sub)
     return p
 
 
