@@ -3,6 +3,7 @@
     mpo objectives [--json]                         every objective, its hyper-parameters and defaults
     mpo plot-objective OBJ [key=value ...] [--out]  gradient landscape of a named or saved objective
     mpo demo [--out DIR]                            the quick-start job (see README)
+    mpo validate RECIPE...                          check recipes of any kind without running them
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from pathlib import Path
 
 import yaml
 
+from .recipe import yaml_load
 from . import landscape
 from .errors import ConfigError, MPOError
 from .mirror_maps import MAPS
@@ -38,7 +40,7 @@ def parse_overrides(items: list[str]) -> dict:
         if not sep or not key:
             raise ConfigError(f"expected key=value, got {item!r}")
         try:
-            out[key.strip()] = yaml.safe_load(value)
+            out[key.strip()] = yaml_load(value)
         except yaml.YAMLError as e:
             raise ConfigError(f"value of {key!r} is not valid YAML: {e}") from None
     return out
@@ -136,6 +138,24 @@ def cmd_demo(args) -> int:
     return 0
 
 
+# -- mpo validate ----------------------------------------------------------------------------------------
+
+
+def cmd_validate(args) -> int:
+    from . import recipe
+
+    failed = 0
+    for path in args.recipes:
+        try:
+            recipe.validate_file(path, args.overrides)
+            print(f"ok      {path}")
+        except MPOError as e:
+            failed += 1
+            print(f"invalid {e}")
+    print(f"{len(args.recipes) - failed} valid, {failed} invalid")
+    return 2 if failed else 0
+
+
 # -- entry point -------------------------------------------------------------------------------------
 
 
@@ -164,6 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("demo", help="the quick-start job: gradient landscapes of four objectives and the objective table")
     s.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     s.set_defaults(fn=cmd_demo)
+
+    s = sub.add_parser("validate", help="check recipe files (any kind) without running them")
+    s.add_argument("recipes", nargs="+", help="recipe YAML files")
+    s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="an override to validate with (repeatable)")
+    s.set_defaults(fn=cmd_validate)
 
     # Each front end adds its own subcommands (mpo train, mpo eval, mpo bench, ...). Their cli modules
     # import only argparse-level things at import time; the heavy stacks load inside the commands.
