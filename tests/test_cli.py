@@ -1,0 +1,75 @@
+"""The mpo command line: objectives listing, gradient plots of named and saved objectives, demo."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+import mpo
+from mpo.cli import main
+
+pytest.importorskip("matplotlib")
+
+
+def test_objectives_lists_every_objective(capsys):
+    assert main(["objectives"]) == 0
+    out = capsys.readouterr().out
+    for name in mpo.list_objectives():
+        assert f"\n{name} " in "\n" + out
+    for m in mpo.list_mirror_maps():
+        assert m in out
+    assert "beta=0.1" in out
+
+
+def test_objectives_json(capsys):
+    assert main(["objectives", "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)
+    assert [r["name"] for r in table["objectives"]] == mpo.list_objectives()
+    dpo = next(r for r in table["objectives"] if r["name"] == "dpo")
+    assert dpo["hyperparameters"]["beta"] == 0.1 and dpo["needs_reference"]
+
+
+def _is_png(path):
+    return path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5000
+
+
+def test_plot_named_objective(tmp_path):
+    out = tmp_path / "simpo.png"
+    assert main(["plot-objective", "simpo", "beta=2.5", "gamma=0.5", "--out", str(out), "--points", "31"]) == 0
+    assert _is_png(out)
+    info = json.loads(out.with_suffix(".json").read_text())
+    assert info["objective"] == {"name": "simpo", "params": {"beta": 2.5, "gamma": 0.5}}
+    assert info["versions"]["numpy"]
+
+
+def test_plot_saved_learned_objective(tmp_path):
+    path = mpo.save_objective(mpo.learned_objective("orpo", lam=0.5), tmp_path / "found.json")
+    out = tmp_path / "found.png"
+    assert main(["plot-objective", str(path), "--out", str(out), "--points", "31", "--range", "-300", "-50", "--log"]) == 0
+    assert _is_png(out)
+
+
+def test_errors_exit_2_with_message(tmp_path, capsys):
+    assert main(["plot-objective", "simpoo", "--out", str(tmp_path / "x.png")]) == 2
+    assert "Did you mean 'simpo'" in capsys.readouterr().err
+    assert main(["plot-objective", "dpo", "bta=1", "--out", str(tmp_path / "x.png")]) == 2
+    assert not (tmp_path / "x.png").exists()
+
+
+def test_demo_writes_its_outputs(tmp_path):
+    assert main(["demo", "--out", str(tmp_path)]) == 0
+    assert _is_png(tmp_path / "gradient_landscapes.png")
+    assert "| ta_mpo |" in (tmp_path / "objectives.md").read_text()
+    assert json.loads((tmp_path / "run.json").read_text())["command"] == "demo"
+
+
+def test_console_script_runs():
+    r = subprocess.run([sys.executable, "-m", "mpo.cli", "objectives"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "ta_mpo" in r.stdout
+
+
+def test_core_imports_without_frameworks():
+    code = "import sys, mpo, mpo.cli; mpo.cli.build_parser(); bad = [m for m in ('torch', 'jax', 'transformers') if m in sys.modules]; print(bad)"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
