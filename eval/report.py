@@ -1,0 +1,397 @@
+"""Several judged runs in the layout of the thesis's Table 2, as Markdown and CSV.
+
+Rows are objectives, columns (base model, dataset) pairs; a cell is ``WR±SE (LC±SE)``; the best win
+rate and, separately, the best length-controlled win rate of each column are in bold (Markdown) or
+starred (CSV). A missing length-controlled value shows as ``n/a`` with the reason in a note.
+
+A run's labels come, first to last, from ``--label RUN:key=value`` (key: objective, model, dataset),
+from the labels stored by ``mpo eval alpaca --label``, and from the training run's folder:
+``resolved_recipe.yaml`` (``objective.name``, ``model.name_or_path``, the dataset names) and
+``run.json`` (``model.name_or_path``), or ``generation.json`` beside the outputs for the model. Models
+and datasets show by their last path component (``google/gemma-7b`` -> ``gemma-7b``).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+from mpo.errors import ConfigError, FileFormatError, InputError, nearest
+from mpo.provenance import run_info, write_json_atomic
+
+from .records import write_text_atomic
+
+log = logging.getLogger("eval.report")
+
+LABEL_KEYS = ("objective", "model", "dataset")
+DISPLAY = {"dpo": "DPO", "ipo": "IPO", "cpo": "CPO", "orpo": "ORPO", "simpo": "SimPO", "rdpo": "R-DPO",
+           "sft": "SFT", "kto": "KTO", "rrhf": "RRHF", "slic": "SLiC", "lpo": "LPO", "fdpo": "f-DPO",
+           "ta_mpo": "TA-MPO", "mpo_1s": "MPO (one-step)", "mpo_2s": "MPO (two-step)"}
+
+
+@dataclass
+class Entry:
+    arg: str                       # what the user passed
+    summary_path: Path
+    summary: dict
+    labels: dict = field(default_factory=dict)
+    label_sources: dict = field(default_factory=dict)
+
+
+# -- finding summaries ---------------------------------------------------------------------------------
+
+
+def _summaries_under(folder: Path) -> list[Path]:
+    return sorted(folder.glob("*/summary.json"))
+
+
+def find_summary(arg: str, judge: str | None = None) -> Path:
+    p = Path(arg)
+    if p.is_file():
+        if p.name != "summary.json":
+            raise InputError(f"{arg}: expected a run folder, an eval folder or a summary.json written by mpo eval alpaca")
+        return p
+    if not p.is_dir():
+        raise InputError(f"{arg}: no such run folder or file")
+    if (p / "summary.json").is_file():
+        return p / "summary.json"
+    candidates = []
+    for base in (p / "eval" / "alpaca_eval", p / "alpaca_eval"):
+        candidates += _summaries_under(base)
+    if not candidates:
+        raise InputError(f"{arg}: no judged results found (looked for {p}/eval/alpaca_eval/*/summary.json and "
+                         f"{p}/alpaca_eval/*/summary.json); run `mpo eval alpaca {arg}` first")
+    if judge is not None:
+        chosen = [c for c in candidates if c.parent.name == judge]
+        if not chosen:
+            raise InputError(f"{arg}: not judged by {judge!r} (judges found: "
+                             f"{', '.join(c.parent.name for c in candidates)}).{nearest(judge, [c.parent.name for c in candidates])}")
+        return chosen[0]
+    if len(candidates) > 1:
+        raise InputError(f"{arg}: judged by several judges ({', '.join(c.parent.name for c in candidates)}); pass "
+                         f"--judge NAME to choose one")
+    return candidates[0]
+
+
+# -- labels --------------------------------------------------------------------------------------------
+
+
+def short(name: str) -> str:
+    name = str(name).rstrip("/")
+    return name.rsplit("/", 1)[-1] if name else name
+
+
+def _read_yaml(path: Path) -> dict:
+    from mpo.recipe import yaml_load
+
+    try:
+        doc = yaml_load(path.read_text())
+    except Exception as e:  # yaml errors
+        raise FileFormatError(f"{path}: not valid YAML: {e}") from None
+    return doc if isinstance(doc, dict) else {}
+
+
+def _names(node) -> list[str]:
+    """Dataset names from a recipe's data section: strings, or mappings with name/path/id."""
+    if isinstance(node, str):
+        return [node]
+    if isinstance(node, list):
+        return [n for x in node for n in _names(x)]
+    if isinstance(node, dict):
+        for k in ("name", "name_or_path", "path", "id", "repo_id"):
+            if isinstance(node.get(k), str):
+                return [node[k]]
+        for k in ("datasets", "dataset", "train", "sources", "mixture"):
+            if k in node:
+                got = _names(node[k])
+                if got:
+                    return got
+    return []
+
+
+def recipe_labels(recipe: dict) -> dict:
+    out = {}
+    obj = recipe.get("objective")
+    if isinstance(obj, str):
+        out["objective"] = obj
+    elif isinstance(obj, dict):
+        name = obj.get("name") or obj.get("file") or obj.get("path")
+        if isinstance(name, str):
+            out["objective"] = name
+            params = obj.get("hyperparameters") or obj.get("params") or {}
+            sched = obj.get("schedule", params.get("schedule") if isinstance(params, dict) else None)
+            if isinstance(sched, dict):
+                sched = sched.get("name")
+            if isinstance(sched, str):
+                out["objective_schedule"] = sched
+    model = recipe.get("model")
+    if isinstance(model, dict) and isinstance(model.get("name_or_path"), str):
+        out["model"] = model["name_or_path"]
+    elif isinstance(model, str):
+        out["model"] = model
+    for key in ("data", "dataset", "datasets"):
+        if key in recipe:
+            names = _names(recipe[key])
+            if names:
+                out["dataset"] = "+".join(short(n) for n in names)
+                break
+    return out
+
+
+def run_folder_labels(run_dir: Path) -> tuple[dict, dict]:
+    labels, sources = {}, {}
+    rr = run_dir / "resolved_recipe.yaml"
+    if rr.is_file():
+        for k, v in recipe_labels(_read_yaml(rr)).items():
+            labels[k], sources[k] = v, str(rr)
+    rj = run_dir / "run.json"
+    if "model" not in labels and rj.is_file():
+        try:
+            m = json.loads(rj.read_text()).get("model", {})
+        except json.JSONDecodeError as e:
+            raise FileFormatError(f"{rj}: not valid JSON: {e}") from None
+        if isinstance(m, dict) and isinstance(m.get("name_or_path"), str):
+            labels["model"], sources["model"] = m["name_or_path"], str(rj)
+    return labels, sources
+
+
+def display_objective(name: str, schedule: str | None = None) -> str:
+    base = DISPLAY.get(str(name).lower(), str(name))
+    if Path(str(name)).suffix == ".json":
+        base = Path(str(name)).stem
+    return f"{base} ({schedule})" if schedule else base
+
+
+def parse_label_args(items: Sequence[str]) -> dict[str, dict]:
+    out: dict[str, dict] = {}
+    for item in items:
+        run, sep, kv = item.rpartition(":")
+        key, eq, value = kv.partition("=")
+        if not sep or not eq or not run:
+            raise ConfigError(f"--label {item!r}: expected RUN:key=value (key one of {', '.join(LABEL_KEYS)})")
+        key = key.strip()
+        if key not in LABEL_KEYS:
+            raise ConfigError(f"--label {item!r}: unknown key {key!r}; one of {', '.join(LABEL_KEYS)}."
+                              f"{nearest(key, LABEL_KEYS)}")
+        out.setdefault(run, {})[key] = value.strip()
+    return out
+
+
+def resolve_labels(arg: str, summary_path: Path, summary: dict, explicit: dict) -> tuple[dict, dict]:
+    labels, sources = {}, {}
+    runs = [Path(arg)] if (Path(arg) / "run.json").is_file() else []
+    if summary.get("run_dir"):
+        runs.append(Path(summary["run_dir"]))
+    for run in runs:
+        lab, src = run_folder_labels(run)
+        for k, v in lab.items():
+            labels.setdefault(k, v)
+            sources.setdefault(k, src[k])
+    if "model" not in labels:
+        gen = Path(summary.get("model_outputs", {}).get("path", "")).parent / "generation.json"
+        if gen.is_file():
+            try:
+                name = json.loads(gen.read_text()).get("model", {}).get("name_or_path")
+            except json.JSONDecodeError:
+                name = None
+            if name:
+                labels["model"], sources["model"] = name, str(gen)
+    verbatim = set()
+    for k, v in (summary.get("labels") or {}).items():
+        if k in LABEL_KEYS and v:
+            labels[k], sources[k] = v, f"{summary_path} (mpo eval alpaca --label)"
+            verbatim.add(k)
+    for k, v in explicit.items():
+        labels[k], sources[k] = v, "--label"
+        verbatim.add(k)
+    missing = [k for k in LABEL_KEYS if not labels.get(k)]
+    if missing:
+        raise InputError(f"{arg}: no {', '.join(missing)} label found (looked in --label, {summary_path}'s labels, "
+                         f"the run folder's resolved_recipe.yaml and run.json); pass "
+                         + " ".join(f"--label {arg}:{k}=..." for k in missing))
+    # labels given by the user are shown as given; derived ones by display name / last path component
+    out = {"objective": labels["objective"] if "objective" in verbatim else
+           display_objective(labels["objective"], labels.get("objective_schedule")),
+           "model": labels["model"] if "model" in verbatim else short(labels["model"]),
+           "dataset": labels["dataset"] if "dataset" in verbatim else short(labels["dataset"])}
+    return out, {k: sources[k] for k in LABEL_KEYS}
+
+
+def collect(args: Sequence[str], judge: str | None = None, label_args: Sequence[str] = ()) -> list[Entry]:
+    explicit = parse_label_args(label_args)
+    unknown = [r for r in explicit if r not in args]
+    if unknown:
+        raise ConfigError(f"--label names {unknown[0]!r}, which is not one of the runs given ({', '.join(args)})")
+    entries = []
+    for arg in args:
+        path = find_summary(arg, judge)
+        try:
+            summary = json.loads(path.read_text())
+        except json.JSONDecodeError as e:
+            raise FileFormatError(f"{path}: not valid JSON: {e}") from None
+        for k in ("win_rate", "standard_error", "judge"):
+            if k not in summary:
+                raise FileFormatError(f"{path}: missing {k!r}; not a summary written by mpo eval alpaca")
+        if not summary.get("complete", True):
+            raise InputError(f"{path}: the judging is incomplete ({summary.get('n_failed')} failed judgements); "
+                             f"rerun mpo eval alpaca for it first")
+        labels, sources = resolve_labels(arg, path, summary, explicit.get(arg, {}))
+        entries.append(Entry(arg, path, summary, labels, sources))
+    return entries
+
+
+# -- the table -----------------------------------------------------------------------------------------
+
+
+def _fmt(v, e, digits):
+    if v is None:
+        return None
+    return f"{v:.{digits}f}±{e:.{digits}f}" if e is not None else f"{v:.{digits}f}"
+
+
+def build_table(entries: Sequence[Entry], digits: int = 1, allow_mixed: bool = False) -> dict:
+    if not entries:
+        raise InputError("no runs given")
+    judges = {(e.summary["judge"].get("name"), e.summary["judge"].get("model")) for e in entries}
+    refs = {(e.summary.get("reference") or {}).get("sha256") for e in entries}
+    if not allow_mixed and len(judges) > 1:
+        raise InputError("the runs were judged by different judges (" + "; ".join(
+            f"{e.arg}: {e.summary['judge'].get('name')} / {e.summary['judge'].get('model')}" for e in entries) +
+            "); judge them all with the same one (and pass --judge NAME), or --allow-mixed to tabulate anyway")
+    if not allow_mixed and len(refs) > 1:
+        raise InputError("the runs were compared with different reference outputs (" + "; ".join(
+            f"{e.arg}: {(e.summary.get('reference') or {}).get('path')}" for e in entries) + "); use one reference, "
+            "or --allow-mixed to tabulate anyway")
+    columns, rows, cells = [], [], {}
+    for e in entries:
+        col = (e.labels["model"], e.labels["dataset"])
+        if col not in columns:
+            columns.append(col)
+        if e.labels["objective"] not in rows:
+            rows.append(e.labels["objective"])
+        key = (e.labels["objective"], col)
+        if key in cells:
+            raise InputError(f"{cells[key].arg} and {e.arg} both are {e.labels['objective']} on {col[0]}, {col[1]}; "
+                             f"give one of them another label (--label RUN:objective=...)")
+        cells[key] = e
+    best_wr, best_lc = {}, {}
+    for col in columns:
+        wr = [cells[(r, col)].summary["win_rate"] for r in rows if (r, col) in cells]
+        lc = [cells[(r, col)].summary.get("length_controlled_winrate") for r in rows if (r, col) in cells]
+        best_wr[col] = max(wr)
+        lcs = [v for v in lc if v is not None]
+        best_lc[col] = max(lcs) if lcs else None
+    notes, note_of = [], {}
+    table = []
+    for r in rows:
+        line = []
+        for col in columns:
+            e = cells.get((r, col))
+            if e is None:
+                line.append(None)
+                continue
+            s = e.summary
+            wr_text = _fmt(s["win_rate"], s.get("standard_error"), digits)
+            lc_text = _fmt(s.get("length_controlled_winrate"), s.get("lc_standard_error"), digits)
+            mark = None
+            if lc_text is None:
+                reason = s.get("length_controlled_reason") or "not computed"
+                if reason not in note_of:
+                    notes.append(reason)
+                    note_of[reason] = len(notes)
+                mark = note_of[reason]
+            line.append({"wr": wr_text, "lc": lc_text, "note": mark,
+                         "best_wr": s["win_rate"] == best_wr[col],
+                         "best_lc": lc_text is not None and s.get("length_controlled_winrate") == best_lc[col],
+                         "entry": e})
+        table.append(line)
+    return {"rows": rows, "columns": columns, "cells": table, "notes": notes, "entries": list(entries),
+            "judges": sorted(judges, key=str), "digits": digits}
+
+
+def to_markdown(t: dict, title: str | None = None) -> str:
+    head = ["objective"] + [f"{m}, {d}" for m, d in t["columns"]]
+    lines = []
+    if title:
+        lines += [f"**{title}**", ""]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" + "---:|" * len(t["columns"])]
+    for r, line in zip(t["rows"], t["cells"]):
+        out = [r]
+        for c in line:
+            if c is None:
+                out.append("-")
+                continue
+            wr = f"**{c['wr']}**" if c["best_wr"] else c["wr"]
+            lc = (f"**{c['lc']}**" if c["best_lc"] else c["lc"]) if c["lc"] is not None else f"n/a[^{c['note']}]"
+            out.append(f"{wr} ({lc})")
+        lines.append("| " + " | ".join(out) + " |")
+    lines += ["", "Win rate ± standard error against the reference outputs (length-controlled win rate ± standard "
+              "error in parentheses); best of each column in bold."]
+    jn = "; ".join(f"{n}" + (f" ({m})" if m else "") for n, m in t["judges"])
+    ns = sorted({e.summary.get("n_total") for e in t["entries"]}, key=str)
+    lines.append(f"Judge: {jn}. Comparisons per run: {', '.join(str(n) for n in ns)}.")
+    for i, n in enumerate(t["notes"], 1):
+        lines.append(f"[^{i}]: length-controlled win rate not reported: {n}")
+    return "\n".join(lines) + "\n"
+
+
+def to_csv_wide(t: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["objective"] + [f"{m}, {d}" for m, d in t["columns"]])
+    for r, line in zip(t["rows"], t["cells"]):
+        out = [r]
+        for c in line:
+            if c is None:
+                out.append("")
+                continue
+            wr = c["wr"] + ("*" if c["best_wr"] else "")
+            lc = (c["lc"] + ("*" if c["best_lc"] else "")) if c["lc"] is not None else "n/a"
+            out.append(f"{wr} ({lc})")
+        w.writerow(out)
+    return buf.getvalue()
+
+
+def to_csv_long(t: dict) -> str:
+    buf = io.StringIO()
+    cols = ["objective", "model", "dataset", "win_rate", "standard_error", "length_controlled_winrate",
+            "lc_standard_error", "length_controlled_reason", "n_total", "n_draws", "best_win_rate", "best_lc",
+            "judge", "judge_model", "generator", "summary"]
+    w = csv.DictWriter(buf, fieldnames=cols)
+    w.writeheader()
+    for line in t["cells"]:
+        for c in line:
+            if c is None:
+                continue
+            e = c["entry"]
+            s = e.summary
+            w.writerow({"objective": e.labels["objective"], "model": e.labels["model"], "dataset": e.labels["dataset"],
+                        "win_rate": s["win_rate"], "standard_error": s.get("standard_error"),
+                        "length_controlled_winrate": s.get("length_controlled_winrate"),
+                        "lc_standard_error": s.get("lc_standard_error"),
+                        "length_controlled_reason": s.get("length_controlled_reason") or "",
+                        "n_total": s.get("n_total"), "n_draws": s.get("n_draws"), "best_win_rate": c["best_wr"],
+                        "best_lc": c["best_lc"], "judge": s["judge"].get("name"), "judge_model": s["judge"].get("model"),
+                        "generator": s.get("generator"), "summary": str(e.summary_path)})
+    return buf.getvalue()
+
+
+def write_report(args: Sequence[str], out_dir, judge: str | None = None, label_args: Sequence[str] = (),
+                 digits: int = 1, title: str | None = None, allow_mixed: bool = False) -> dict:
+    entries = collect(args, judge, label_args)
+    t = build_table(entries, digits, allow_mixed)
+    out = Path(out_dir)
+    md = to_markdown(t, title)
+    files = {"markdown": write_text_atomic(out / "table.md", md),
+             "csv": write_text_atomic(out / "table.csv", to_csv_wide(t)),
+             "runs_csv": write_text_atomic(out / "runs.csv", to_csv_long(t))}
+    write_json_atomic(out / "report.json", run_info(
+        command="eval report", runs=[{"arg": e.arg, "summary": str(e.summary_path), "labels": e.labels,
+                                      "label_sources": e.label_sources} for e in entries],
+        files={k: str(v) for k, v in files.items()}))
+    return {"markdown": md, "files": files, "table": t}
