@@ -1,0 +1,106 @@
+"""Model, tokenizer and LoRA settings from a recipe (transformers and PEFT, loaded here only)."""
+
+from __future__ import annotations
+
+import importlib.util
+import logging
+from pathlib import Path
+
+from mpo.errors import ConfigError
+
+from .recipe import CHAT_TEMPLATES, LLMRecipe, ModelSpec, PeftSpec, TokenizerSpec
+
+log = logging.getLogger("llm")
+
+
+def resolve_chat_template(spec: TokenizerSpec, tokenizer) -> str | None:
+    """The template string the tokenizer will use (None: the tokenizer has none and none was asked)."""
+    t = spec.chat_template
+    if t is None or t == "model":
+        return tokenizer.chat_template
+    if t in CHAT_TEMPLATES:
+        return CHAT_TEMPLATES[t]
+    if "{%" in t or "{{" in t:
+        return t
+    return Path(t).expanduser().read_text()
+
+
+def load_tokenizer(spec: TokenizerSpec, model: ModelSpec):
+    from transformers import AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(spec.name_or_path or model.name_or_path,
+                                        revision=spec.revision if spec.name_or_path else model.revision,
+                                        trust_remote_code=model.trust_remote_code)
+    template = resolve_chat_template(spec, tok)
+    if template is not None:
+        tok.chat_template = template
+    if spec.pad_token is not None:
+        if spec.pad_token not in tok.get_vocab():
+            raise ConfigError(f"tokenizer.pad_token: {spec.pad_token!r} is not in the tokenizer's vocabulary")
+        tok.pad_token = spec.pad_token
+    elif tok.pad_token is None:
+        tok.pad_token = tok.eos_token
+    return tok
+
+
+def torch_dtype(name: str):
+    import torch
+
+    return {"auto": "auto", "bfloat16": torch.bfloat16, "float16": torch.float16, "float32": torch.float32}[name]
+
+
+def quantization_config(spec: ModelSpec):
+    """QLoRA's 4-bit NF4 with double quantisation, computing in the model's dtype (bitsandbytes needed)."""
+    if not spec.load_in_4bit:
+        return None
+    if importlib.util.find_spec("bitsandbytes") is None:
+        raise ConfigError("model.load_in_4bit: needs the bitsandbytes package (pip install bitsandbytes, on a CUDA "
+                          "machine), or set model.load_in_4bit: false")
+    import torch
+    from transformers import BitsAndBytesConfig
+
+    compute = torch_dtype(spec.dtype)
+    return BitsAndBytesConfig(load_in_4bit=True, bnb_4bit_quant_type="nf4", bnb_4bit_use_double_quant=True,
+                              bnb_4bit_compute_dtype=torch.bfloat16 if compute == "auto" else compute)
+
+
+def load_model(spec: ModelSpec, distributed: bool = False):
+    """The base causal LM (not yet wrapped with PEFT)."""
+    from transformers import AutoModelForCausalLM
+
+    kwargs = {"revision": spec.revision, "trust_remote_code": spec.trust_remote_code, "dtype": torch_dtype(spec.dtype)}
+    if spec.attn_implementation:
+        kwargs["attn_implementation"] = spec.attn_implementation
+    q = quantization_config(spec)
+    if q is not None:
+        kwargs["quantization_config"] = q
+        if not distributed:
+            import torch
+
+            if torch.cuda.is_available():
+                kwargs["device_map"] = {"": torch.cuda.current_device()}
+    model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, **kwargs)
+    if q is not None:
+        from peft import prepare_model_for_kbit_training
+
+        model = prepare_model_for_kbit_training(model, use_gradient_checkpointing=False)
+    return model
+
+
+def lora_config(spec: PeftSpec):
+    from peft import LoraConfig
+
+    return LoraConfig(r=spec.r, lora_alpha=spec.lora_alpha, lora_dropout=spec.lora_dropout,
+                      target_modules=spec.target_modules, bias=spec.bias, use_rslora=spec.use_rslora,
+                      task_type="CAUSAL_LM")
+
+
+def model_record(r: LLMRecipe, tokenizer_template: str | None) -> dict:
+    """The ``model`` and ``tokenizer`` entries of run.json (the contract ``mpo eval generate`` reads)."""
+    return {
+        "model": {"name_or_path": r.model.name_or_path, "revision": r.model.revision,
+                  "trust_remote_code": r.model.trust_remote_code, "dtype": r.model.dtype,
+                  "load_in_4bit": r.model.load_in_4bit},
+        "tokenizer": {"name_or_path": r.tokenizer.name_or_path or r.model.name_or_path,
+                      "chat_template": tokenizer_template},
+    }

@@ -1,0 +1,346 @@
+"""``mpo train``: run a recipe's stages into a run folder, resumable after an interruption.
+
+Run folder (``output_dir``; layout documented in docs/llm.md, read by ``mpo eval generate --run``)::
+
+    RUN_DIR/resolved_recipe.yaml   the recipe as validated (bases merged, overrides applied, defaults filled)
+    RUN_DIR/run.json               model + tokenizer records, objectives, stages, seed, versions; "status"
+    RUN_DIR/metrics.jsonl          one JSON line per log step: stage, step, loss, rewards/*, objective/*
+    RUN_DIR/tokenizer/             the tokenizer, chat template included
+    RUN_DIR/stages/<i>-<name>/checkpoints/checkpoint-<step>/   Trainer checkpoints (resume)
+    RUN_DIR/stages/<i>-<name>/adapter/ + DONE                  each finished stage
+    RUN_DIR/adapter/               the final LoRA adapter (RUN_DIR/model/ for full fine-tuning)
+    RUN_DIR/DONE                   written last: the run is complete
+
+Folders are written under a temporary name and renamed; run.json and DONE markers are written
+atomically. A run folder without ``DONE`` is unfinished: running the same recipe again resumes it
+(finished stages are skipped, the interrupted one continues from its last complete checkpoint).
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import logging
+import os
+import shutil
+from pathlib import Path
+
+from mpo.errors import ConfigError, nearest
+from mpo.provenance import run_info, write_json_atomic
+from mpo.recipe import dump_yaml
+
+from .recipe import LLMRecipe, load_recipe, resolved
+
+log = logging.getLogger("llm")
+
+CHECKPOINT_COMPLETE = "trainer_state.json"  # the Trainer writes it last into a checkpoint folder
+
+
+# ---------------------------------------------------------------------------------------------------
+# Small file helpers
+# ---------------------------------------------------------------------------------------------------
+
+
+def _replace_dir(tmp: Path, final: Path):
+    """Move a fully written folder into place (replacing an older one)."""
+    if final.exists():
+        old = final.with_name(f".{final.name}.old-{os.getpid()}")
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, final)
+
+
+def _tmp_dir(final: Path) -> Path:
+    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    return tmp
+
+
+def last_complete_checkpoint(folder: Path) -> Path | None:
+    """The newest ``checkpoint-<step>`` in ``folder`` that the Trainer finished writing."""
+    if not folder.is_dir():
+        return None
+    found = []
+    for p in folder.iterdir():
+        if p.is_dir() and p.name.startswith("checkpoint-") and p.name[11:].isdigit() and (p / CHECKPOINT_COMPLETE).exists():
+            found.append((int(p.name[11:]), p))
+    return max(found)[1] if found else None
+
+
+class MetricsLog:
+    """Appends every Trainer log to RUN_DIR/metrics.jsonl, tagged with the stage (main process only)."""
+
+    def __init__(self, path: Path, stage: str, index: int, enabled: bool = True):
+        from transformers import TrainerCallback
+
+        self.path, self.stage, self.index, self.enabled = path, stage, index, enabled
+        outer = self
+
+        class _Callback(TrainerCallback):
+            def on_log(self, args, state, control, logs=None, **kwargs):
+                if outer.enabled and logs:
+                    row = {"stage": outer.stage, "stage_index": outer.index, "step": state.global_step,
+                           "max_steps": state.max_steps, **logs}
+                    with open(outer.path, "a") as f:
+                        f.write(json.dumps(row, default=float) + "\n")
+
+        self.callback = _Callback()
+
+    def drop_after(self, step: int):
+        """Forget this stage's lines past ``step`` (they are logged again after a resume)."""
+        if not (self.enabled and self.path.exists()):
+            return
+        keep = []
+        for line in self.path.read_text().splitlines():
+            try:
+                row = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by the interruption
+            if row.get("stage_index") == self.index and row.get("step", 0) > step:
+                continue
+            if row.get("stage_index", -1) > self.index:
+                continue
+            keep.append(line)
+        tmp = self.path.with_name(self.path.name + ".tmp")
+        tmp.write_text("".join(x + "\n" for x in keep))
+        os.replace(tmp, self.path)
+
+
+# ---------------------------------------------------------------------------------------------------
+# Training arguments
+# ---------------------------------------------------------------------------------------------------
+
+
+def dpo_config(r: LLMRecipe, i: int, stage_dir: Path, has_eval: bool):
+    """The DPOConfig of stage ``i``; unknown ``training.extra`` keys fail here, before any model loads."""
+    from trl import DPOConfig
+
+    st, t = r.stages[i], r.stage_training(i)
+    obj = r.stage_objective(i)
+    names = {f.name for f in dataclasses.fields(DPOConfig)}
+    ckpt_key = "activation_checkpointing" if "activation_checkpointing" in names else "gradient_checkpointing"
+    kw = dict(
+        output_dir=str(stage_dir / "checkpoints"), num_train_epochs=st.epochs, max_steps=st.max_steps,
+        learning_rate=st.learning_rate, per_device_train_batch_size=t.per_device_train_batch_size,
+        per_device_eval_batch_size=t.per_device_eval_batch_size,
+        gradient_accumulation_steps=t.gradient_accumulation_steps, max_length=t.max_length,
+        bf16=t.precision == "bf16", fp16=t.precision == "fp16", optim=t.optim, lr_scheduler_type=t.lr_scheduler_type,
+        warmup_steps=t.warmup_ratio, weight_decay=t.weight_decay, max_grad_norm=t.max_grad_norm,
+        logging_steps=t.logging_steps, save_strategy="steps", save_steps=t.save_steps,
+        save_total_limit=t.save_total_limit,
+        eval_strategy="steps" if (has_eval and t.eval_steps) else "no", eval_steps=t.eval_steps,
+        precompute_ref_log_probs=t.precompute_ref_log_probs and obj.needs_reference,
+        dataloader_num_workers=t.dataloader_num_workers, report_to=t.report_to or "none", use_cpu=t.use_cpu,
+        seed=r.seed, data_seed=r.seed, beta=float(obj.params.get("beta", 0.1)), dataset_num_proc=r.data.num_proc,
+        run_name=f"{r.name}/{st.name}",
+    )
+    kw[ckpt_key] = t.gradient_checkpointing
+    if t.gradient_checkpointing:
+        kw[f"{ckpt_key}_kwargs"] = {"use_reentrant": False}
+    for k, v in t.extra.items():
+        if k not in names:
+            raise ConfigError(f"stages.{i}.training.extra.{k}: not a DPOConfig/TrainingArguments field.{nearest(k, names)}")
+        if k in ("loss_type", "loss_weights", "ld_alpha", "f_divergence_type", "use_weighting"):
+            raise ConfigError(f"training.extra.{k}: the loss comes from the objective; remove {k}")
+        kw[k] = v
+    try:
+        return DPOConfig(**kw)
+    except (TypeError, ValueError) as e:
+        raise ConfigError(f"stages.{i} ({st.name}): invalid training arguments: {e}") from None
+
+
+# ---------------------------------------------------------------------------------------------------
+# The run
+# ---------------------------------------------------------------------------------------------------
+
+
+def _check_existing(run_dir: Path, text: str):
+    prev = run_dir / "resolved_recipe.yaml"
+    if prev.exists() and prev.read_text() != text:
+        import difflib
+
+        diff = [d for d in difflib.unified_diff(prev.read_text().splitlines(), text.splitlines(), lineterm="", n=0)
+                if d[:1] in "+-" and not d.startswith(("+++", "---"))]
+        raise ConfigError(
+            f"{run_dir} holds a run of a different recipe ({'; '.join(diff[:4])}). Resume it with the same recipe, or "
+            f"train into another folder (output_dir=...)")
+
+
+def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), source: str | None = None,
+          callbacks: list = ()) -> Path:
+    """Run every stage of ``recipe`` (a validated recipe or a recipe file); returns the run folder."""
+    if not isinstance(recipe, LLMRecipe):
+        source = source or str(recipe)
+        recipe = load_recipe(recipe, overrides)
+    r = resolved(recipe, source)
+    run_dir = Path(r.output_dir)
+    text = dump_yaml(r)
+
+    # Everything is validated; from here on the heavy stack loads.
+    from accelerate import PartialState
+    from transformers import set_seed
+
+    state = PartialState()
+    main = state.is_main_process
+    if (run_dir / "DONE").exists():
+        _check_existing(run_dir, text)
+        log.info("%s is complete already (remove it or choose another output_dir to train again)", run_dir)
+        return run_dir
+    _check_existing(run_dir, text)
+
+    from .data import build_data, is_conversational_dataset
+    from .model import load_model, load_tokenizer, lora_config, model_record
+    from .trainer import MPOTrainer
+
+    stage_dirs = [run_dir / "stages" / r.stage_dir_name(i) for i in range(len(r.stages))]
+    objectives = [r.stage_objective(i) for i in range(len(r.stages))]
+    for i in range(len(r.stages)):  # bad training arguments fail now, before data or weights load
+        dpo_config(r, i, stage_dirs[i], bool(r.data.eval))
+
+    if main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "resolved_recipe.yaml.tmp").write_text(text)
+        os.replace(run_dir / "resolved_recipe.yaml.tmp", run_dir / "resolved_recipe.yaml")
+
+    set_seed(r.seed)
+    tokenizer = load_tokenizer(r.tokenizer, r.model)
+    train_ds, eval_ds = build_data(r.data, r.seed)
+    if is_conversational_dataset(train_ds) and tokenizer.chat_template is None:
+        raise ConfigError("tokenizer.chat_template: the data is conversational but the tokenizer has no chat "
+                          "template; set tokenizer.chat_template (zephyr, chatml, a Jinja string or a .jinja file)")
+
+    record = model_record(r, tokenizer.chat_template)
+    info = {**record, "name": r.name, "seed": r.seed, "status": "running",
+            "objectives": {r.stages[i].name: objectives[i].to_dict() for i in range(len(r.stages))},
+            "stages": [{"name": s.name, "kind": s.kind, "dir": str(stage_dirs[i].relative_to(run_dir))}
+                       for i, s in enumerate(r.stages)],
+            "weights": "adapter" if r.peft is not None else "model",
+            "data": {"train_rows": len(train_ds), "eval_rows": len(eval_ds) if eval_ds is not None else 0}}
+    if main:
+        write_json_atomic(run_dir / "run.json", run_info(command="train", **info))
+        tok_dir = run_dir / "tokenizer"
+        tmp = _tmp_dir(tok_dir)
+        tokenizer.save_pretrained(str(tmp))
+        _replace_dir(tmp, tok_dir)
+
+    model = load_model(r.model, distributed=state.num_processes > 1)
+    if r.model.adapter is not None:
+        from peft import PeftModel
+
+        model = PeftModel.from_pretrained(model, r.model.adapter, is_trainable=True)
+
+    summaries = []
+    for i, st in enumerate(r.stages):
+        sdir = stage_dirs[i]
+        if (sdir / "DONE").exists():
+            log.info("stage %s: finished earlier, loading its result", st.name)
+            model = _load_stage_result(model, sdir, r)
+            summaries.append(json.loads((sdir / "DONE").read_text()))
+            continue
+        obj = objectives[i]
+        args = dpo_config(r, i, sdir, eval_ds is not None)
+        mlog = MetricsLog(run_dir / "metrics.jsonl", st.name, i, enabled=main)
+        resume = last_complete_checkpoint(sdir / "checkpoints")
+        if resume is not None:
+            step = json.loads((resume / CHECKPOINT_COMPLETE).read_text()).get("global_step", 0)
+            log.info("stage %s: resuming from %s", st.name, resume)
+            mlog.drop_after(step)
+        else:
+            mlog.drop_after(-1)  # a stage restarted from scratch logs afresh
+        from accelerate.utils import is_peft_model
+
+        peft_config = lora_config(r.peft) if (r.peft is not None and not is_peft_model(model)) else None
+        ref_model = None
+        if r.peft is None and obj.needs_reference and not args.precompute_ref_log_probs:
+            ref_model = copy.deepcopy(model).eval()  # full fine-tuning: the model as this stage starts
+            for p in ref_model.parameters():
+                p.requires_grad_(False)
+        log.info("stage %d/%d %s: objective %s", i + 1, len(r.stages), st.name, obj.describe())
+        trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=train_ds, eval_dataset=eval_ds,
+                             processing_class=tokenizer, peft_config=peft_config,
+                             callbacks=[mlog.callback, *callbacks], objective=obj)
+        result = trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
+        model = trainer.model
+        if is_peft_model(model) and "ref" in model.peft_config:
+            model.delete_adapter("ref")  # the reference copy of this stage; the next stage makes its own
+        summary = {"stage": st.name, "global_step": trainer.state.global_step, "max_steps": trainer.state.max_steps,
+                   "train_loss": result.training_loss, "objective": obj.to_dict(),
+                   "reference_forward_passes": trainer.reference_forward_passes}
+        if eval_ds is not None:
+            summary["eval"] = trainer.evaluate()
+        _save_weights(trainer, sdir / ("adapter" if r.peft is not None else "model"), main)
+        if main:
+            write_json_atomic(sdir / "DONE", summary)
+        state.wait_for_everyone()
+        summaries.append(summary)
+        del trainer
+
+    final = run_dir / ("adapter" if r.peft is not None else "model")
+    if main:
+        last = stage_dirs[-1] / final.name
+        tmp = _tmp_dir(final)
+        shutil.copytree(last, tmp)
+        _replace_dir(tmp, final)
+        write_json_atomic(run_dir / "run.json", run_info(command="train", **{**info, "status": "done",
+                                                                             "stages_done": summaries}))
+        write_json_atomic(run_dir / "DONE", {"status": "done", "stages": [s["stage"] for s in summaries]})
+    state.wait_for_everyone()
+    log.info("run complete: %s", run_dir)
+    return run_dir
+
+
+def _save_weights(trainer, final: Path, main: bool):
+    tmp = _tmp_dir(final)
+    trainer.save_model(str(tmp))  # gathers sharded weights (FSDP/ZeRO-3); writes on the main process
+    trainer.accelerator.wait_for_everyone()
+    if main:
+        _replace_dir(tmp, final)
+
+
+def _load_stage_result(model, sdir: Path, r: LLMRecipe):
+    """The model as a finished stage left it."""
+    if r.peft is None:
+        from transformers import AutoModelForCausalLM
+
+        from .model import torch_dtype
+
+        return AutoModelForCausalLM.from_pretrained(str(sdir / "model"), dtype=torch_dtype(r.model.dtype))
+    from accelerate.utils import is_peft_model
+    from peft import PeftModel, set_peft_model_state_dict
+    from peft.utils import load_peft_weights
+
+    if is_peft_model(model):
+        set_peft_model_state_dict(model, load_peft_weights(str(sdir / "adapter")), adapter_name="default")
+        return model
+    return PeftModel.from_pretrained(model, str(sdir / "adapter"), is_trainable=True)
+
+
+def load_trained(run_dir, device: str | None = None):
+    """(model, tokenizer) of a finished run: the base model with RUN_DIR/adapter (or RUN_DIR/model)."""
+    import torch
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    from .model import torch_dtype
+
+    run_dir = Path(run_dir)
+    if not (run_dir / "DONE").exists():
+        raise ConfigError(f"{run_dir}: not a finished run (no DONE marker)")
+    info = json.loads((run_dir / "run.json").read_text())
+    tok = AutoTokenizer.from_pretrained(str(run_dir / "tokenizer"))
+    m = info["model"]
+    dtype = torch_dtype(m["dtype"])
+    if (run_dir / "adapter").is_dir():
+        from peft import PeftModel
+
+        base = AutoModelForCausalLM.from_pretrained(m["name_or_path"], revision=m["revision"],
+                                                    trust_remote_code=m["trust_remote_code"], dtype=dtype)
+        model = PeftModel.from_pretrained(base, str(run_dir / "adapter"))
+    else:
+        model = AutoModelForCausalLM.from_pretrained(str(run_dir / "model"), dtype=dtype)
+    model.eval()
+    if device:
+        model.to(torch.device(device))
+    return model, tok

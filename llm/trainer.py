@@ -1,0 +1,227 @@
+"""``MPOTrainer``: TRL's ``DPOTrainer`` with its loss taken from an ``mpo`` objective.
+
+Everything else is TRL's: dataset preparation (plain and conversational data, chat templates),
+the collator (chosen and rejected concatenated on dim 0), the fused LM head that gives per-token
+log-probabilities without materialising logits, PEFT handling, distributed training, logging.
+TRL 1.x has no loss hook, so ``compute_loss`` is overridden (FACTS.md, "TRL 1.x"):
+
+* the policy forward gives the summed log-likelihoods of chosen and rejected completions and their
+  lengths (completion tokens);
+* the reference forward runs only when ``objective.needs_reference``; a reference-free objective
+  never runs one (and no reference model is created for it). With PEFT the reference is the same
+  weights with the adapters disabled (or, when training continues an adapter, TRL's frozen "ref"
+  copy of it);
+* ``progress = state.global_step / state.max_steps`` is passed for temporally-aware objectives;
+* the loss is ``objective.terms(batch)["loss"].mean()``.
+
+Logged metrics: TRL's (rewards/chosen, rewards/rejected, rewards/accuracies, rewards/margins,
+logps/chosen, logps/rejected, logits/chosen, logits/rejected, entropy, mean_token_accuracy,
+num_tokens) plus ``objective/<term>`` for each part the objective returns (TA-MPO: alpha, sft, po)
+and ``objective/progress``. Rewards are TRL's implicit rewards: ``beta * (log pi - log pi_ref)``
+for objectives with a reference, ``beta * log pi`` without one (length-averaged where the objective
+length-normalises, as TRL's CPO/SimPO trainer logs), with the objective's ``beta`` (``args.beta``
+when it has none).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import warnings
+from pathlib import Path
+from typing import Any
+from unittest import mock
+
+import torch
+from accelerate.utils import is_peft_model
+from trl import DPOConfig, DPOTrainer
+from trl.trainer import dpo_trainer as _dpo_module
+
+import mpo
+from mpo.errors import ConfigError
+
+log = logging.getLogger("llm")
+
+_NON_MODEL_KEYS = {"completion_mask", "ref_chosen_logps", "ref_rejected_logps"}
+
+
+def as_objective(objective: Any) -> mpo.Objective:
+    """An ``mpo.Objective`` from an objective, a name, an ``{name, params}`` dict or an objective file."""
+    if isinstance(objective, mpo.Objective):
+        return objective
+    if isinstance(objective, dict):
+        return mpo.objective_from_dict(objective)
+    if isinstance(objective, (str, Path)):
+        if str(objective).endswith(".json") or Path(objective).is_file():
+            return mpo.load_objective(objective)
+        return mpo.objective(str(objective))
+    raise ConfigError(f"objective: expected an mpo.Objective, a name, a dict or an objective file, got {objective!r}")
+
+
+def length_normalises(obj: mpo.Objective) -> bool:
+    """Whether the objective's preference term sees length-averaged log-likelihoods (for rewards)."""
+    return bool(obj.params.get("length_normalize", False)) or obj.name in ("simpo",)
+
+
+class MPOTrainer(DPOTrainer):
+    """Preference optimisation with any ``mpo`` objective (Mirror Preference Optimization).
+
+    Takes DPOTrainer's arguments plus ``objective`` (an ``mpo.Objective``, a name such as ``"ta_mpo"``,
+    a ``{"name", "params"}`` dict or an objective file path). The ``DPOConfig`` loss options
+    (``loss_type``, ``ld_alpha``, ``f_divergence_type``, ``use_weighting``) must stay at their
+    defaults: the objective is the loss.
+    """
+
+    _tag_names = ["trl", "mirror-preference-optimization"]
+    _name = "Mirror Preference Optimization"
+    _paper = {}
+
+    def __init__(self, model, ref_model=None, args: DPOConfig | None = None, data_collator=None, train_dataset=None,
+                 eval_dataset=None, processing_class=None, compute_metrics=None, callbacks=None,
+                 optimizers=(None, None), quantization_config=None, peft_config=None, *, objective):
+        self.objective = as_objective(objective)
+        if args is not None:
+            bad = []
+            if list(args.loss_type) != ["sigmoid"] or args.loss_weights not in (None, [1.0]):
+                bad.append("loss_type/loss_weights")
+            if args.ld_alpha is not None:
+                bad.append("ld_alpha")
+            if args.f_divergence_type != "reverse_kl":
+                bad.append("f_divergence_type")
+            if args.use_weighting:
+                bad.append("use_weighting")
+            if bad:
+                raise ConfigError(f"MPOTrainer takes its loss from the objective; leave {', '.join(bad)} at the "
+                                  "DPOConfig defaults (choose the loss with objective=...)")
+            if args.precompute_ref_log_probs and not self.objective.needs_reference:
+                log.info("objective %r needs no reference: precompute_ref_log_probs is ignored", self.objective.name)
+                args.precompute_ref_log_probs = False
+        self.reward_beta = float(self.objective.params.get("beta", args.beta if args is not None else 0.1))
+
+        patch = contextlib.nullcontext()
+        if not self.objective.needs_reference and ref_model is None and peft_config is None and not is_peft_model(model):
+            # Full fine-tuning with a reference-free objective: DPOTrainer would load a second copy of
+            # the weights as the reference. Nothing uses it, so its loader returns None for it (the
+            # policy, when given by name, is loaded before Trainer.__init__ runs and is not affected).
+            original = _dpo_module.create_model_from_path
+
+            def create_policy_only(*a, **kw):
+                if getattr(self, "accelerator", None) is not None:  # past Trainer.__init__: the reference
+                    return None
+                return original(*a, **kw)
+
+            patch = mock.patch.object(_dpo_module, "create_model_from_path", create_policy_only)
+        with patch:
+            super().__init__(model, ref_model=ref_model, args=args, data_collator=data_collator,
+                             train_dataset=train_dataset, eval_dataset=eval_dataset, processing_class=processing_class,
+                             compute_metrics=compute_metrics, callbacks=callbacks, optimizers=optimizers,
+                             quantization_config=quantization_config, peft_config=peft_config)
+
+        if is_peft_model(self.model) and "ref" in self.model.peft_config and not self.objective.needs_reference:
+            # TRL copied the starting adapter as the reference; a reference-free objective never reads it.
+            self.model.delete_adapter("ref")
+        self.reference_forward_passes = 0  # counted, so tests and benchmarks can see what ran
+
+    # ------------------------------------------------------------------------------------------------
+    def progress(self) -> float:
+        """Training progress t = global_step / max_steps in [0, 1] (0 before training starts)."""
+        max_steps = getattr(self.state, "max_steps", 0) or 0
+        return min(self.state.global_step / max_steps, 1.0) if max_steps > 0 else 0.0
+
+    def reference_logps(self, inputs):
+        """Summed reference log-likelihoods of chosen and rejected: from the batch when precomputed,
+        else one no-grad forward of the reference (adapters disabled with PEFT)."""
+        if self.precompute_ref_logps:
+            return inputs["ref_chosen_logps"], inputs["ref_rejected_logps"]
+        self.reference_forward_passes += 1
+        return self.compute_ref_log_probs(self.ref_model if self.ref_model is not None else self.model, inputs)
+
+    def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
+        mode = "train" if self.model.training else "eval"
+        obj = self.objective
+        gather = self.accelerator.gather_for_metrics
+
+        model_kwargs = {k: v for k, v in inputs.items() if k not in _NON_MODEL_KEYS}
+        model_kwargs["use_cache"] = False
+        if self.aux_loss_enabled:
+            model_kwargs["output_router_logits"] = True
+        completion_mask = inputs["completion_mask"]
+        shift_mask = completion_mask[..., 1:]
+        labels = inputs["input_ids"].masked_fill(completion_mask == 0, -100)
+        outputs = model(**model_kwargs, labels=labels, fused_lm_head=True)
+        seq_len = shift_mask.size(1)
+        per_token_logps = outputs.log_probs[:, -seq_len:]
+        logps = (per_token_logps * shift_mask).sum(dim=1)
+        lengths = shift_mask.sum(dim=1).to(logps.dtype)
+        chosen_logps, rejected_logps = logps.chunk(2, dim=0)
+        len_chosen, len_rejected = lengths.chunk(2, dim=0)
+
+        ref_chosen = ref_rejected = None
+        if obj.needs_reference:
+            ref_chosen, ref_rejected = self.reference_logps(inputs)
+            ref_chosen, ref_rejected = ref_chosen.to(logps.device), ref_rejected.to(logps.device)
+
+        progress = self.progress()
+        batch = mpo.PairBatch(chosen_logps, rejected_logps, ref_chosen, ref_rejected, len_chosen, len_rejected,
+                              progress)
+        terms = obj.terms(batch)
+        loss = terms["loss"].mean()
+
+        if self.aux_loss_enabled:
+            aux_loss = outputs.aux_loss
+            loss = loss + self.router_aux_loss_coef * aux_loss
+            self._metrics[mode]["aux_loss"].append(gather(aux_loss).mean().item())
+
+        self._log_metrics(mode, inputs, outputs, shift_mask, seq_len, chosen_logps, rejected_logps, ref_chosen,
+                          ref_rejected, len_chosen, len_rejected, terms, progress)
+
+        if return_outputs:
+            # As DPOTrainer: the fused head builds no logits, so compute_metrics gets them from a second pass.
+            with torch.no_grad():
+                outputs = model(**model_kwargs)
+            return loss, outputs
+        return loss
+
+    # ------------------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def _log_metrics(self, mode, inputs, outputs, shift_mask, seq_len, chosen_logps, rejected_logps, ref_chosen,
+                     ref_rejected, len_chosen, len_rejected, terms, progress):
+        m = self._metrics[mode]
+        gather = self.accelerator.gather_for_metrics
+        mask = shift_mask
+        chosen_mask, rejected_mask = mask.chunk(2, dim=0)
+
+        entropy_sum = gather((outputs.entropy[:, -seq_len:] * mask).sum()).sum()
+        total = gather(mask.sum()).sum()
+        m["entropy"].append((entropy_sum / total).item() if total > 0 else 0.0)
+        if mode == "train":
+            self._total_train_tokens += gather(inputs["attention_mask"].sum()).sum().item() // self._tp_size
+        m["num_tokens"] = [self._total_train_tokens]
+
+        chosen_logits, rejected_logits = outputs.mean_logits[:, -seq_len:].chunk(2, dim=0)
+        for name, lg, mk in (("chosen", chosen_logits, chosen_mask), ("rejected", rejected_logits, rejected_mask)):
+            s, n = gather(lg[mk.bool()].sum()).sum().item(), gather(mk.sum()).sum().item()
+            m[f"logits/{name}"].append(s / n if n > 0 else 0.0)
+        chosen_top1, _ = outputs.is_top1[:, -seq_len:].chunk(2, dim=0)
+        correct = gather((chosen_top1 & chosen_mask.bool()).sum()).sum()
+        n = gather(chosen_mask.sum()).sum()
+        m["mean_token_accuracy"].append((correct / n).item() if n > 0 else 0.0)
+
+        # Implicit rewards, as TRL defines them for DPO (with a reference) and CPO/SimPO/ORPO (without).
+        rc, rr = chosen_logps.detach(), rejected_logps.detach()
+        if ref_chosen is not None:
+            rc, rr = rc - ref_chosen, rr - ref_rejected
+        if length_normalises(self.objective):
+            rc, rr = rc / len_chosen.clamp(min=1), rr / len_rejected.clamp(min=1)
+        chosen_rewards, rejected_rewards = self.reward_beta * rc, self.reward_beta * rr
+        m["rewards/chosen"].append(gather(chosen_rewards).mean().item())
+        m["rewards/rejected"].append(gather(rejected_rewards).mean().item())
+        m["rewards/accuracies"].append(gather((chosen_rewards > rejected_rewards).float()).mean().item())
+        m["rewards/margins"].append(gather(chosen_rewards - rejected_rewards).mean().item())
+        m["logps/chosen"].append(gather(chosen_logps.detach()).mean().item())
+        m["logps/rejected"].append(gather(rejected_logps.detach()).mean().item())
+
+        for key, value in terms.items():
+            if key != "loss" and isinstance(value, torch.Tensor):
+                m[f"objective/{key}"].append(gather(value.detach().float()).mean().item())
+        m["objective/progress"].append(float(progress))

@@ -1,0 +1,14 @@
+# CPO on google/gemma-7b with argilla/distilabel-capybara-dpo-7k-binarized: 4 epochs at 5e-5, beta 0.05.
+# MPO chapter, section 5 / appendix K; a Table 2 column. Shared settings: _base/table2.yaml.
+kind: llm
+base: _base/table2.yaml
+name: gemma-7b_capybara-7k_cpo
+description: CPO, google/gemma-7b, argilla/distilabel-capybara-dpo-7k-binarized
+model: {name_or_path: google/gemma-7b, dtype: bfloat16, attn_implementation: sdpa}
+data:
+  train:
+    - {name: argilla/distilabel-capybara-dpo-7k-binarized, split: train, columns: {prompt: null, chosen: chosen, rejected: rejected}}
+objective: {name: cpo, params: {beta: 0.05, alpha: 1.0}}
+stages:
+  - {name: po, kind: po, epochs: 4, learning_rate: 5.0e-5}
+output_dir: runs/llm/gemma-7b_capybara-7k_cpo

@@ -1,0 +1,15 @@
+# SimPO on google/gemma-7b with argilla/dpo-mix-7k: 3 epochs SFT at 5e-5, then 1 epoch SimPO at 5e-7, beta 0.05.
+# MPO chapter, section 5 / appendix K; a Table 2 column. Shared settings: _base/table2.yaml.
+kind: llm
+base: _base/table2.yaml
+name: gemma-7b_dpo-mix-7k_simpo
+description: SimPO, google/gemma-7b, argilla/dpo-mix-7k
+model: {name_or_path: google/gemma-7b, dtype: bfloat16, attn_implementation: sdpa}
+data:
+  train:
+    - {name: argilla/dpo-mix-7k, split: train, columns: {prompt: null, chosen: chosen, rejected: rejected}}
+objective: {name: simpo, params: {beta: 0.05, gamma: 0.025}}
+stages:
+  - {name: sft, kind: sft, epochs: 3, learning_rate: 5.0e-5}
+  - {name: po, kind: po, epochs: 1, learning_rate: 5.0e-7}
+output_dir: runs/llm/gemma-7b_dpo-mix-7k_simpo

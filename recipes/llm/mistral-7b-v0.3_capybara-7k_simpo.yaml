@@ -1,0 +1,15 @@
+# SimPO on mistralai/Mistral-7B-v0.3 with argilla/distilabel-capybara-dpo-7k-binarized: 3 epochs SFT at 5e-5, then 1 epoch SimPO at 5e-7, beta 0.05.
+# MPO chapter, section 5 / appendix K; not in Table 2 (the issue asks for both models on both datasets). Shared settings: _base/table2.yaml.
+kind: llm
+base: _base/table2.yaml
+name: mistral-7b-v0.3_capybara-7k_simpo
+description: SimPO, mistralai/Mistral-7B-v0.3, argilla/distilabel-capybara-dpo-7k-binarized
+model: {name_or_path: mistralai/Mistral-7B-v0.3, dtype: bfloat16, attn_implementation: sdpa}
+data:
+  train:
+    - {name: argilla/distilabel-capybara-dpo-7k-binarized, split: train, columns: {prompt: null, chosen: chosen, rejected: rejected}}
+objective: {name: simpo, params: {beta: 0.05, gamma: 0.025}}
+stages:
+  - {name: sft, kind: sft, epochs: 3, learning_rate: 5.0e-5}
+  - {name: po, kind: po, epochs: 1, learning_rate: 5.0e-7}
+output_dir: runs/llm/mistral-7b-v0.3_capybara-7k_simpo

@@ -1,0 +1,357 @@
+"""MPOTrainer against TRL: the same model and batch give the same loss and gradients.
+
+* dpo            == DPOTrainer(loss_type="sigmoid"), with LoRA (reference = adapters disabled) and with an
+                    explicit reference model; metrics equal too
+* ipo (length_normalize) == DPOTrainer(loss_type="ipo"); dpo (length_normalize) == "sigmoid_norm";
+  fdpo (js)      == DPOTrainer(f_divergence_type="js_divergence")
+* simpo          == trl.experimental CPOTrainer(loss_type="simpo", cpo_alpha=0)
+* cpo            == CPOTrainer(loss_type="sigmoid"): the preference term exactly (cpo_alpha=0); the whole
+                    loss on batches whose chosen completions have one length n, with alpha = cpo_alpha / n
+                    (TRL's SFT term is a token mean over the batch, mpo's a per-pair sum)
+* orpo (length_normalize) == ORPOTrainer: the odds-ratio term and its gradient exactly on any batch; the
+                    whole loss on batches with a one-token prompt and equal chosen lengths (TRL's NLL is a
+                    token mean over prompt and completion)
+
+plus: a reference-free objective runs no reference forward pass and loads no reference model; TA-MPO
+gets progress = global_step / max_steps and logs alpha, sft and po; conversational data goes through the
+chat template; gradient checkpointing leaves loss and gradients unchanged.
+"""
+
+from __future__ import annotations
+
+import copy
+
+import pytest
+
+import llm_helpers  # noqa: F401  (sets the offline environment)
+import tiny_lm
+
+torch = pytest.importorskip("torch")
+trl = pytest.importorskip("trl")
+from datasets import Dataset  # noqa: E402
+from peft import LoraConfig  # noqa: E402
+from trl import DPOConfig, DPOTrainer  # noqa: E402
+
+import mpo  # noqa: E402
+from llm.trainer import MPOTrainer  # noqa: E402
+from mpo.errors import ConfigError  # noqa: E402
+
+TOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def tok():
+    return tiny_lm.tiny_tokenizer()
+
+
+@pytest.fixture(scope="module")
+def base(tok):
+    return tiny_lm.tiny_llama(tok, seed=0)
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return Dataset.from_list(tiny_lm.preference_rows(16, seed=1))
+
+
+def cfg(cls=DPOConfig, **kw):
+    base_kw = dict(output_dir="/tmp/mpo-test-unused", per_device_train_batch_size=8, max_steps=4, bf16=False,
+                   report_to="none", save_strategy="no", use_cpu=True, logging_steps=1, disable_dropout=True)
+    if cls is DPOConfig:
+        base_kw["activation_checkpointing"] = False
+    return cls(**{**base_kw, **kw})
+
+
+def lora():
+    return LoraConfig(r=8, lora_alpha=16, target_modules="all-linear", lora_dropout=0.0)
+
+
+def perturb_lora(*models, seed=1):
+    """Give every LoRA B matrix the same random values in each model (so policy != reference)."""
+    g = torch.Generator().manual_seed(seed)
+    params = [dict(m.named_parameters()) for m in models]
+    with torch.no_grad():
+        for name in params[0]:
+            if "lora_B" in name:
+                v = torch.randn(params[0][name].shape, generator=g) * 0.05
+                for p in params:
+                    p[name].copy_(v)
+
+
+def perturbed_copy(model, seed=2, scale=0.02):
+    ref = copy.deepcopy(model)
+    g = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in ref.parameters():
+            p.add_(torch.randn(p.shape, generator=g) * scale)
+    return ref
+
+
+def loss_and_grads(trainer, inputs, loss_fn=None):
+    model = trainer.model
+    model.train()
+    model.zero_grad(set_to_none=True)
+    loss = loss_fn(model, inputs) if loss_fn else trainer.compute_loss(model, inputs)
+    loss.backward()
+    grads = {n: p.grad.detach().clone() for n, p in model.named_parameters() if p.grad is not None}
+    return loss.detach(), grads
+
+
+def assert_same(l1, g1, l2, g2, tol=TOL):
+    """Loss and every gradient equal to ``tol``, relative to the magnitude where it exceeds 1."""
+    loss_diff = abs(l1.item() - l2.item())
+    assert loss_diff <= tol * max(1.0, abs(l1.item())), (l1.item(), l2.item())
+    assert set(g1) == set(g2) and g1
+    scale = max(g.abs().max().item() for g in g1.values())
+    assert scale > 1e-4  # the gradients are not trivially zero
+    worst = max((g1[n] - g2[n]).abs().max().item() for n in g1)
+    print(f"[parity] loss {l1.item():.6f} diff {loss_diff:.1e}; max |grad| {scale:.2e} diff {worst:.1e}")
+    assert worst <= tol * max(1.0, scale), worst
+    return worst
+
+
+def first_batch(trainer):
+    return next(iter(trainer.get_train_dataloader()))
+
+
+# ------------------------------------------------------------------------------------------------
+# DPOTrainer parity
+# ------------------------------------------------------------------------------------------------
+
+
+def test_dpo_matches_trl_with_lora(base, tok, rows):
+    a = DPOTrainer(copy.deepcopy(base), args=cfg(beta=0.3), train_dataset=rows, processing_class=tok, peft_config=lora())
+    b = MPOTrainer(copy.deepcopy(base), args=cfg(beta=0.3), train_dataset=rows, processing_class=tok, peft_config=lora(),
+                   objective=mpo.objective("dpo", beta=0.3))
+    perturb_lora(a.model, b.model)
+    batch = first_batch(a)
+    assert all(torch.equal(batch[k], v) for k, v in first_batch(b).items())  # same data pipeline
+    la, ga = loss_and_grads(a, batch)
+    lb, gb = loss_and_grads(b, batch)
+    assert la.item() > 0.01
+    assert_same(la, ga, lb, gb)
+    assert b.reference_forward_passes == 1
+    ma, mb = a._metrics["train"], b._metrics["train"]
+    for key in ("rewards/chosen", "rewards/rejected", "rewards/accuracies", "rewards/margins", "logps/chosen",
+                "logps/rejected", "logits/chosen", "logits/rejected", "entropy", "mean_token_accuracy", "num_tokens"):
+        assert mb[key] == pytest.approx(ma[key], abs=1e-6), key
+    assert "objective/margin" in mb
+
+
+def test_dpo_matches_trl_with_reference_model(base, tok, rows):
+    ref = perturbed_copy(base)
+    a = DPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(beta=0.2), train_dataset=rows,
+                   processing_class=tok)
+    b = MPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(beta=0.2), train_dataset=rows,
+                   processing_class=tok, objective=mpo.objective("dpo", beta=0.2))
+    batch = first_batch(a)
+    assert_same(*loss_and_grads(a, batch), *loss_and_grads(b, batch))
+
+
+@pytest.mark.parametrize("trl_kw,objective", [
+    ({"loss_type": ["ipo"], "beta": 0.4}, mpo.objective("ipo", tau=0.4, length_normalize=True)),
+    ({"loss_type": ["sigmoid_norm"], "beta": 0.5}, mpo.objective("dpo", beta=0.5, length_normalize=True)),
+    ({"f_divergence_type": "js_divergence", "beta": 0.3}, mpo.objective("fdpo", beta=0.3, divergence="js")),
+], ids=["ipo", "sigmoid_norm", "fdpo_js"])
+def test_other_dpo_loss_types_match_trl(base, tok, rows, trl_kw, objective):
+    ref = perturbed_copy(base, seed=3)
+    a = DPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(**trl_kw), train_dataset=rows,
+                   processing_class=tok)
+    b = MPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(beta=trl_kw["beta"]), train_dataset=rows,
+                   processing_class=tok, objective=objective)
+    batch = first_batch(a)
+    assert_same(*loss_and_grads(a, batch), *loss_and_grads(b, batch))
+
+
+# ------------------------------------------------------------------------------------------------
+# CPO / SimPO / ORPO (trl.experimental) parity
+# ------------------------------------------------------------------------------------------------
+
+
+def to_pair_format(inputs):
+    """The DPOTrainer batch (chosen and rejected stacked) in the chosen_/rejected_ layout of CPO/ORPO."""
+    ids, att, comp = inputs["input_ids"], inputs["attention_mask"], inputs["completion_mask"]
+    b = ids.shape[0] // 2
+    labels = ids.masked_fill(comp == 0, -100)
+    return {"chosen_input_ids": ids[:b], "chosen_attention_mask": att[:b], "chosen_labels": labels[:b],
+            "rejected_input_ids": ids[b:], "rejected_attention_mask": att[b:], "rejected_labels": labels[b:]}
+
+
+def equal_length_batch(vocab: int, n_chosen: int = 6, rejected=(3, 5, 6, 7), prompt_len: int = 1, seed: int = 0):
+    """Chosen completions all of length n_chosen, a prompt of prompt_len tokens, right padding."""
+    g = torch.Generator().manual_seed(seed)
+    rows = []
+    for i, nr in enumerate(rejected):
+        prompt = torch.randint(7, vocab, (prompt_len,), generator=g).tolist()
+        rows.append((prompt, torch.randint(7, vocab, (n_chosen,), generator=g).tolist(),
+                     torch.randint(7, vocab, (nr,), generator=g).tolist()))
+    seqs = [p + c for p, c, _ in rows] + [p + r for p, _, r in rows]
+    masks = [[0] * len(p) + [1] * len(c) for p, c, _ in rows] + [[0] * len(p) + [1] * len(r) for p, _, r in rows]
+    width = max(map(len, seqs))
+    pad = lambda x, v: x + [v] * (width - len(x))  # noqa: E731
+    return {"input_ids": torch.tensor([pad(s, 0) for s in seqs]),
+            "attention_mask": torch.tensor([pad([1] * len(s), 0) for s in seqs]),
+            "completion_mask": torch.tensor([pad(m, 0) for m in masks])}
+
+
+def experimental(name):
+    mod = pytest.importorskip(f"trl.experimental.{name}")
+    return mod
+
+
+@pytest.fixture(scope="module")
+def plain_rows():
+    return Dataset.from_list(tiny_lm.preference_rows(8, seed=2))
+
+
+def make_pair(base, tok, plain_rows, trl_trainer_cls, trl_cfg, objective):
+    a = trl_trainer_cls(copy.deepcopy(base), args=trl_cfg, train_dataset=plain_rows, processing_class=tok)
+    b = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=plain_rows, processing_class=tok, objective=objective)
+    return a, b
+
+
+def trl_loss(a):
+    return lambda model, inputs: a.get_batch_loss_metrics(model, to_pair_format(inputs))[0]
+
+
+def test_simpo_matches_trl_cpo_trainer(base, tok, plain_rows):
+    cpo = experimental("cpo")
+    a, b = make_pair(base, tok, plain_rows, cpo.CPOTrainer,
+                     cfg(cpo.CPOConfig, loss_type="simpo", cpo_alpha=0.0, beta=2.5, simpo_gamma=0.7),
+                     mpo.objective("simpo", beta=2.5, gamma=0.7))
+    batch = first_batch(b)
+    assert_same(*loss_and_grads(a, batch, trl_loss(a)), *loss_and_grads(b, batch))
+    assert b.ref_model is None and b.reference_forward_passes == 0
+
+
+def test_cpo_preference_term_matches_trl(base, tok, plain_rows):
+    cpo = experimental("cpo")
+    a, b = make_pair(base, tok, plain_rows, cpo.CPOTrainer, cfg(cpo.CPOConfig, loss_type="sigmoid", cpo_alpha=0.0, beta=0.3),
+                     mpo.objective("cpo", beta=0.3, alpha=0.0))
+    batch = first_batch(b)
+    assert_same(*loss_and_grads(a, batch, trl_loss(a)), *loss_and_grads(b, batch))
+
+
+def test_cpo_whole_loss_matches_trl_on_equal_chosen_lengths(base, tok, plain_rows):
+    cpo = experimental("cpo")
+    n = 6
+    a, b = make_pair(base, tok, plain_rows, cpo.CPOTrainer, cfg(cpo.CPOConfig, loss_type="sigmoid", cpo_alpha=1.0, beta=0.3),
+                     mpo.objective("cpo", beta=0.3, alpha=1.0 / n))
+    batch = equal_length_batch(len(tok), n_chosen=n, prompt_len=3)
+    assert_same(*loss_and_grads(a, batch, trl_loss(a)), *loss_and_grads(b, batch))
+    # and with mpo's own alpha = 1 the SFT term is n times TRL's: the documented difference
+    b.objective = mpo.objective("cpo", beta=0.3, alpha=1.0)
+    lb, _ = loss_and_grads(b, batch)
+    la, _ = loss_and_grads(a, batch, trl_loss(a))
+    assert lb.item() > la.item() + 1.0
+
+
+def test_orpo_odds_ratio_term_matches_trl_on_any_batch(base, tok, plain_rows):
+    orpo = experimental("orpo")
+    # grad(lam = 1) - grad(lam = 0) isolates the odds-ratio term on both sides (the SFT terms differ).
+    a1, b1 = make_pair(base, tok, plain_rows, orpo.ORPOTrainer, cfg(orpo.ORPOConfig, beta=1.0),
+                       mpo.objective("orpo", lam=1.0, length_normalize=True))
+    a0, b0 = make_pair(base, tok, plain_rows, orpo.ORPOTrainer, cfg(orpo.ORPOConfig, beta=0.0),
+                       mpo.objective("orpo", lam=0.0, length_normalize=True))
+    batch = first_batch(b1)
+    (la1, ga1), (la0, ga0) = loss_and_grads(a1, batch, trl_loss(a1)), loss_and_grads(a0, batch, trl_loss(a0))
+    (lb1, gb1), (lb0, gb0) = loss_and_grads(b1, batch), loss_and_grads(b0, batch)
+    term_a, term_b = la1 - la0, lb1 - lb0
+    assert term_a.item() > 0.1
+    assert_same(term_a, {k: ga1[k] - ga0[k] for k in ga1}, term_b, {k: gb1[k] - gb0[k] for k in gb1})
+    # TRL's log_odds_ratio metric is the mean of log sigmoid(log odds ratio)
+    metrics = a1.get_batch_loss_metrics(a1.model, to_pair_format(batch))[1]
+    assert -metrics["log_odds_ratio"] == pytest.approx(term_b.item(), abs=TOL)
+
+
+def test_orpo_whole_loss_matches_trl_with_one_token_prompts(base, tok, plain_rows):
+    orpo = experimental("orpo")
+    a, b = make_pair(base, tok, plain_rows, orpo.ORPOTrainer, cfg(orpo.ORPOConfig, beta=0.4),
+                     mpo.objective("orpo", lam=0.4, length_normalize=True))
+    batch = equal_length_batch(len(tok), n_chosen=6, prompt_len=1, seed=4)
+    assert_same(*loss_and_grads(a, batch, trl_loss(a)), *loss_and_grads(b, batch))
+
+
+# ------------------------------------------------------------------------------------------------
+# What the trainer runs and logs
+# ------------------------------------------------------------------------------------------------
+
+
+class ForwardCounter:
+    def __init__(self, module):
+        self.calls = 0
+        module.register_forward_hook(self)
+
+    def __call__(self, *a):
+        self.calls += 1
+
+
+@pytest.mark.parametrize("name,params,passes", [("simpo", {}, 1), ("ta_mpo", {}, 1), ("orpo", {}, 1),
+                                                ("dpo", {}, 2), ("mpo_2s", {"phi_inv": "tsallis"}, 2)])
+def test_reference_forward_only_when_needed(base, tok, rows, name, params, passes):
+    t = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok, peft_config=lora(),
+                   objective=mpo.objective(name, **params))
+    counter = ForwardCounter(t.model.get_base_model().model)  # the transformer body, run once per forward
+    batch = first_batch(t)
+    loss_and_grads(t, batch)
+    assert counter.calls == passes
+    assert t.reference_forward_passes == passes - 1
+
+
+def test_reference_free_full_finetuning_loads_no_reference(base, tok, rows):
+    # DPOTrainer would load a second copy by name (and fail: this model has no name); MPOTrainer does not.
+    t = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok,
+                   objective=mpo.objective("cpo"))
+    assert t.ref_model is None
+    loss_and_grads(t, first_batch(t))
+    assert t.reference_forward_passes == 0
+    with pytest.raises(Exception):
+        DPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok)
+
+
+def test_ta_mpo_progress_and_logged_terms(base, tok, rows):
+    t = MPOTrainer(copy.deepcopy(base), args=cfg(max_steps=4, learning_rate=1e-3), train_dataset=rows,
+                   processing_class=tok, peft_config=lora(),
+                   objective=mpo.objective("ta_mpo", schedule="linear", beta=0.5))
+    t.train()
+    logs = [h for h in t.state.log_history if "loss" in h]
+    assert [h["step"] for h in logs] == [1, 2, 3, 4]
+    for h in logs:
+        t_now = (h["step"] - 1) / 4  # progress during the step: global_step before it / max_steps
+        assert h["objective/progress"] == pytest.approx(t_now)
+        assert h["objective/alpha"] == pytest.approx(t_now, abs=1e-6)  # linear schedule
+        assert h["loss"] == pytest.approx((1 - t_now) * h["objective/sft"] + t_now * h["objective/po"], rel=1e-4)
+        for key in ("rewards/chosen", "rewards/rejected", "rewards/accuracies", "rewards/margins",
+                    "logps/chosen", "logps/rejected"):
+            assert key in h
+
+
+def test_conversational_data_uses_the_chat_template(base, tok):
+    conv = Dataset.from_list(tiny_lm.preference_rows(8, seed=3, conversational=True))
+    t = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=conv, processing_class=tok, peft_config=lora(),
+                   objective="orpo")
+    row = t.train_dataset[0]
+    vocab = tok.get_vocab()
+    assert row["prompt_ids"][0] == vocab["<|user|>"] and row["prompt_ids"][-1] == vocab["<|assistant|>"]
+    assert row["chosen_ids"][-1] == vocab["<eos>"] and row["rejected_ids"][-1] == vocab["<eos>"]
+    loss, _ = loss_and_grads(t, first_batch(t))
+    assert torch.isfinite(loss)
+
+
+def test_gradient_checkpointing_changes_nothing(base, tok, rows):
+    args = dict(beta=0.3)
+    a = MPOTrainer(copy.deepcopy(base), args=cfg(**args), train_dataset=rows, processing_class=tok, peft_config=lora(),
+                   objective=mpo.objective("dpo", beta=0.3))
+    b = MPOTrainer(copy.deepcopy(base), args=cfg(activation_checkpointing=True,
+                                                 activation_checkpointing_kwargs={"use_reentrant": False}, **args),
+                   train_dataset=rows, processing_class=tok, peft_config=lora(), objective=mpo.objective("dpo", beta=0.3))
+    b.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+    perturb_lora(a.model, b.model)
+    batch = first_batch(a)
+    assert_same(*loss_and_grads(a, batch), *loss_and_grads(b, batch), tol=1e-6)
+
+
+def test_loss_options_of_dpo_config_are_refused(base, tok, rows):
+    with pytest.raises(ConfigError, match="loss_type"):
+        MPOTrainer(copy.deepcopy(base), args=cfg(loss_type=["hinge"]), train_dataset=rows, processing_class=tok,
+                   peft_config=lora(), objective="dpo")
