@@ -1,0 +1,102 @@
+"""``mpo bench ...``: the MuJoCo bench's commands. Light at import time (argparse only); jax, brax and
+mujoco load inside the commands, so ``mpo objectives`` stays fast.
+
+    mpo bench experts --task ant --out DIR [--steps N] [--max-wall-minutes M] [--seed S] [--set key=value]
+        train an expert with brax PPO (mjx engine); checkpoints + manifest with returns
+    mpo bench evaluate CHECKPOINT [--episodes 100] [--engines mujoco mjx] [--tasks tla ant]
+        evaluate a checkpoint on its related tasks and engines; writes the returns into its manifest
+    mpo bench tasks
+        the tasks and their parameters
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+
+log = logging.getLogger("bench_mujoco.cli")
+
+
+def _parse_sets(items):
+    from mpo.cli import parse_overrides
+
+    return parse_overrides(items or [])
+
+
+def cmd_experts(args) -> int:
+    import dataclasses
+
+    from mpo.errors import ConfigError
+
+    from . import experts
+    from .tasks import get_task
+
+    task = get_task(args.task, **_parse_sets(args.task_set))
+    settings = dataclasses.replace(experts.DEFAULTS.get(task.name, experts.PPOSettings()))
+    fields = {f.name for f in dataclasses.fields(settings)}
+    for k, v in _parse_sets(args.set).items():
+        if k not in fields:
+            from mpo.errors import nearest
+
+            raise ConfigError(f"--set {k}: not a PPO setting; settings are {', '.join(sorted(fields))}."
+                              f"{nearest(k, fields)}")
+        setattr(settings, k, v)
+    if args.steps:
+        settings.num_timesteps = int(args.steps)
+    out = args.out or f"runs/experts/{args.label or task.name}"
+    man = experts.train_expert(task.name, out, seed=args.seed, settings=settings,
+                               max_wall_s=args.max_wall_minutes * 60 if args.max_wall_minutes else None,
+                               task_overrides=_parse_sets(args.task_set), eval_episodes=args.episodes,
+                               eval_engines=tuple(args.engines), label=args.label)
+    print(f"wrote {out}/policy.safetensors and {out}/manifest.json ({man['status']}, {man['steps']} steps)")
+    for t, by_engine in (man.get("returns") or {}).items():
+        for e, by_mode in by_engine.items():
+            for m, r in by_mode.items():
+                print(f"  {t:<7} {e:<7} {m:<13} {r['mean']:9.1f} +- {r['se']:.1f}  (n={r['n']})")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    from . import experts
+
+    man = experts.evaluate_into_manifest(args.checkpoint, episodes=args.episodes, engines=tuple(args.engines),
+                                         seed=args.seed, tasks=tuple(args.tasks) if args.tasks else None)
+    print(json.dumps(man["returns"], indent=1))
+    return 0
+
+
+def cmd_tasks(args) -> int:
+    from .tasks import TASKS
+
+    for name, t in TASKS.items():
+        print(f"{name}: {json.dumps(t.to_dict())}")
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="the MuJoCo diagnostic bench (TLA, Hopper): experts, evaluation")
+    bsub = p.add_subparsers(dest="bench_command", required=True)
+
+    s = bsub.add_parser("experts", help="train an expert with brax PPO (mjx engine) and write checkpoint + manifest")
+    s.add_argument("--task", required=True, help="ant, tla or hopper")
+    s.add_argument("--out", help="output folder (default runs/experts/<label or task>)")
+    s.add_argument("--label", help="name of the agent in its manifest (e.g. original, target, expert, bad)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--steps", type=float, help="total environment steps (default: the task's PPO setting)")
+    s.add_argument("--max-wall-minutes", type=float, help="stop cleanly (after a checkpoint) once this is spent")
+    s.add_argument("--episodes", type=int, default=100, help="evaluation episodes per task and engine (default 100)")
+    s.add_argument("--engines", nargs="+", default=["mujoco", "mjx"], choices=["mujoco", "mjx"])
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="a PPO setting (repeatable), e.g. num_envs=512")
+    s.add_argument("--task-set", action="append", metavar="KEY=VALUE", help="a task parameter, e.g. leg_penalty=2")
+    s.set_defaults(fn=cmd_experts)
+
+    s = bsub.add_parser("evaluate", help="evaluate a checkpoint folder; writes returns into its manifest")
+    s.add_argument("checkpoint")
+    s.add_argument("--episodes", type=int, default=100)
+    s.add_argument("--engines", nargs="+", default=["mujoco", "mjx"], choices=["mujoco", "mjx"])
+    s.add_argument("--tasks", nargs="+", help="tasks to evaluate on (default: the checkpoint's related tasks)")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(fn=cmd_evaluate)
+
+    s = bsub.add_parser("tasks", help="list the bench's tasks and their parameters")
+    s.set_defaults(fn=cmd_tasks)

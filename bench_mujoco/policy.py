@@ -1,0 +1,261 @@
+"""The bench's policy: brax PPO's default network, in numpy and JAX, and its checkpoint format.
+
+Network (``brax.training.agents.ppo.networks.make_ppo_networks`` defaults):
+    obs -> (obs - mean) / std                     observation normaliser (brax running statistics)
+        -> Dense(32) swish x 4 -> Dense(2 * act)  policy MLP, layers named hidden_0 .. hidden_4
+    loc, s = split(logits); scale = softplus(s) + 0.001
+    raw action u ~ Normal(loc, scale); action = tanh(u)        (tanh-squashed normal)
+    deterministic action = tanh(loc)
+    log pi(a | obs) = sum_i [log N(u_i; loc_i, scale_i) - log(1 - tanh(u_i)^2)], with u = atanh(a)
+    (brax's form of the Jacobian: 2 (log 2 - u - softplus(-2u)); datasets store u to avoid atanh(+-1)).
+
+Every function takes the array namespace ``xp`` (numpy or jax.numpy), so the native engine evaluates
+the same network in numpy as JAX trains.
+
+Checkpoint = a folder:
+    policy.safetensors   float32 tensors: normalizer/mean, normalizer/std, policy/hidden_<i>/kernel,
+                         policy/hidden_<i>/bias; safetensors metadata holds the network config (JSON)
+    value.safetensors    (optional) the PPO value network, for resuming training; not needed to act
+    manifest.json        what the policy is: task, training steps, wall time, hardware, seed, returns
+                         (docs/bench.md lists the fields)
+No pickle anywhere: ``brax.io.model.save_params`` pickles and is not used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from mpo.errors import FileFormatError
+
+log = logging.getLogger("bench_mujoco.policy")
+
+FORMAT = "mpo-bench-policy/1"
+MIN_STD = 0.001  # brax NormalTanhDistribution's min_std
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    obs_size: int
+    action_size: int
+    hidden: tuple = (32, 32, 32, 32)
+    activation: str = "swish"
+    distribution: str = "tanh_normal"
+    min_std: float = MIN_STD
+    normalize_observations: bool = True
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d["hidden"] = list(self.hidden)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: Mapping) -> "PolicyConfig":
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - known
+        if unknown:
+            raise FileFormatError(f"policy config has unknown keys {sorted(unknown)}; expected {sorted(known)}")
+        d = dict(d)
+        d["hidden"] = tuple(d.get("hidden", cls.hidden))
+        return cls(**d)
+
+    def layer_shapes(self) -> list[tuple[int, int]]:
+        sizes = [self.obs_size, *self.hidden, 2 * self.action_size]
+        return list(zip(sizes[:-1], sizes[1:]))
+
+
+# -- the network, for any array namespace --------------------------------------------------------------
+
+
+def _swish(xp, x):
+    return 0.5 * x * (1.0 + xp.tanh(0.5 * x))  # = x * sigmoid(x), without exp overflow
+
+
+def _softplus(xp, x):
+    return xp.logaddexp(x, 0.0 * x)
+
+
+def logits(xp, params: Mapping[str, Any], obs, config: PolicyConfig):
+    """The policy network's output (..., 2 * action_size) for observations (..., obs_size)."""
+    x = obs
+    if config.normalize_observations:
+        x = (x - params["normalizer/mean"]) / params["normalizer/std"]
+    n = len(config.hidden)
+    for i in range(n + 1):
+        x = x @ params[f"policy/hidden_{i}/kernel"] + params[f"policy/hidden_{i}/bias"]
+        if i < n:
+            x = _swish(xp, x)
+    return x
+
+
+def loc_scale(xp, params, obs, config: PolicyConfig):
+    out = logits(xp, params, obs, config)
+    loc, s = out[..., : config.action_size], out[..., config.action_size:]
+    return loc, _softplus(xp, s) + config.min_std
+
+
+def act(xp, params, obs, config: PolicyConfig, noise=None):
+    """Actions in [-1, 1]: ``tanh(loc)`` when ``noise`` is None, else ``tanh(loc + scale * noise)``
+    with ``noise`` standard normal of shape (..., action_size). Returns (action, raw_action)."""
+    loc, scale = loc_scale(xp, params, obs, config)
+    raw = loc if noise is None else loc + scale * noise
+    return xp.tanh(raw), raw
+
+
+def log_prob(xp, params, obs, raw_action, config: PolicyConfig):
+    """log pi(tanh(raw_action) | obs), summed over action dimensions (brax's formula)."""
+    loc, scale = loc_scale(xp, params, obs, config)
+    z = (raw_action - loc) / scale
+    normal = -0.5 * z * z - xp.log(scale) - 0.5 * np.log(2.0 * np.pi)
+    log_det = 2.0 * (np.log(2.0) - raw_action - _softplus(xp, -2.0 * raw_action))
+    return xp.sum(normal - log_det, axis=-1)
+
+
+class NumpyPolicy:
+    """A policy evaluated in numpy, for the native engine: ``policy(obs, rng) -> (action, raw)``."""
+
+    def __init__(self, params: Mapping[str, np.ndarray], config: PolicyConfig, deterministic: bool = False):
+        self.params = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}
+        self.config = config
+        self.deterministic = deterministic
+
+    def __call__(self, obs: np.ndarray, rng: np.random.Generator | None = None):
+        noise = None
+        if not self.deterministic:
+            noise = rng.standard_normal((*obs.shape[:-1], self.config.action_size))
+        return act(np, self.params, obs, self.config, noise)
+
+
+def init_params(config: PolicyConfig, seed: int = 0) -> dict[str, np.ndarray]:
+    """Random parameters (lecun-uniform kernels, zero biases, identity normaliser), as brax initialises."""
+    rng = np.random.default_rng(seed)
+    out = {"normalizer/mean": np.zeros(config.obs_size, np.float32),
+           "normalizer/std": np.ones(config.obs_size, np.float32)}
+    for i, (fan_in, fan_out) in enumerate(config.layer_shapes()):
+        lim = np.sqrt(3.0 / fan_in)
+        out[f"policy/hidden_{i}/kernel"] = rng.uniform(-lim, lim, (fan_in, fan_out)).astype(np.float32)
+        out[f"policy/hidden_{i}/bias"] = np.zeros(fan_out, np.float32)
+    return out
+
+
+# -- brax interop ------------------------------------------------------------------------------------------
+
+
+def from_brax(params, config: PolicyConfig) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """brax PPO's ``(normalizer, policy, value)`` params -> (policy tensors, value tensors), float32."""
+    normalizer, policy, value = params[0], params[1], (params[2] if len(params) > 2 else None)
+    out = {"normalizer/mean": np.asarray(normalizer.mean, np.float32),
+           "normalizer/std": np.asarray(normalizer.std, np.float32)}
+    for name, layer in policy["params"].items():
+        out[f"policy/{name}/kernel"] = np.asarray(layer["kernel"], np.float32)
+        out[f"policy/{name}/bias"] = np.asarray(layer["bias"], np.float32)
+    check_params(out, config)
+    vout = {}
+    if value is not None:
+        for name, layer in value["params"].items():
+            vout[f"value/{name}/kernel"] = np.asarray(layer["kernel"], np.float32)
+            vout[f"value/{name}/bias"] = np.asarray(layer["bias"], np.float32)
+    return out, vout
+
+
+def check_params(params: Mapping[str, np.ndarray], config: PolicyConfig, source: str = "policy") -> None:
+    expected = {"normalizer/mean": (config.obs_size,), "normalizer/std": (config.obs_size,)}
+    for i, (a, b) in enumerate(config.layer_shapes()):
+        expected[f"policy/hidden_{i}/kernel"] = (a, b)
+        expected[f"policy/hidden_{i}/bias"] = (b,)
+    missing = sorted(set(expected) - set(params))
+    extra = sorted(set(params) - set(expected))
+    if missing or extra:
+        raise FileFormatError(f"{source}: tensors do not match the policy config: missing {missing}, unexpected {extra}")
+    for k, shape in expected.items():
+        if tuple(np.shape(params[k])) != shape:
+            raise FileFormatError(f"{source}: tensor {k} has shape {tuple(np.shape(params[k]))}, expected {shape}")
+
+
+# -- checkpoint files ----------------------------------------------------------------------------------------
+
+
+def save_checkpoint(folder, params: Mapping[str, np.ndarray], config: PolicyConfig, manifest: Mapping | None = None,
+                    value: Mapping[str, np.ndarray] | None = None) -> Path:
+    """Write ``policy.safetensors`` (+ ``value.safetensors``) and ``manifest.json`` into ``folder``."""
+    from safetensors.numpy import save_file
+
+    from mpo.provenance import write_json_atomic
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    check_params(params, config)
+    meta = {"format": FORMAT, "config": json.dumps(config.to_dict())}
+    tmp = folder / ".policy.safetensors.tmp"
+    save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}, str(tmp), metadata=meta)
+    tmp.replace(folder / "policy.safetensors")
+    if value:
+        tmp = folder / ".value.safetensors.tmp"
+        save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in value.items()}, str(tmp),
+                  metadata={"format": FORMAT})
+        tmp.replace(folder / "value.safetensors")
+    doc = {"format": FORMAT, "policy": config.to_dict(), **(dict(manifest) if manifest else {})}
+    write_json_atomic(folder / "manifest.json", doc)
+    return folder
+
+
+def load_checkpoint(path) -> tuple[dict[str, np.ndarray], PolicyConfig, dict]:
+    """(params, config, manifest) from a checkpoint folder (or its policy.safetensors)."""
+    from safetensors import safe_open
+
+    path = Path(path)
+    folder = path.parent if path.suffix == ".safetensors" else path
+    file = folder / "policy.safetensors"
+    if not file.is_file():
+        raise FileFormatError(f"{folder}: no policy.safetensors here; a bench checkpoint is a folder with "
+                              f"policy.safetensors and manifest.json (made by `mpo bench experts`)")
+    try:
+        with safe_open(str(file), framework="numpy") as f:
+            meta = f.metadata() or {}
+            params = {k: f.get_tensor(k) for k in f.keys()}
+    except Exception as e:  # safetensors raises its own error types
+        raise FileFormatError(f"{file}: not a readable safetensors file ({e})") from None
+    if meta.get("format") != FORMAT:
+        raise FileFormatError(f"{file}: format {meta.get('format')!r}, expected {FORMAT!r}")
+    try:
+        config = PolicyConfig.from_dict(json.loads(meta["config"]))
+    except (KeyError, json.JSONDecodeError, TypeError) as e:
+        raise FileFormatError(f"{file}: metadata 'config' is missing or not JSON ({e})") from None
+    check_params(params, config, str(file))
+    manifest = {}
+    if (folder / "manifest.json").is_file():
+        try:
+            manifest = json.loads((folder / "manifest.json").read_text())
+        except json.JSONDecodeError as e:
+            raise FileFormatError(f"{folder / 'manifest.json'}: not valid JSON ({e})") from None
+    return params, config, manifest
+
+
+def load_value(folder) -> dict[str, np.ndarray] | None:
+    from safetensors.numpy import load_file
+
+    file = Path(folder) / "value.safetensors"
+    return load_file(str(file)) if file.is_file() else None
+
+
+def to_brax(params: Mapping[str, np.ndarray], config: PolicyConfig, value: Mapping[str, np.ndarray] | None = None):
+    """Our tensors -> brax PPO's ``(normalizer, policy, value)`` (value None when absent), as jax arrays."""
+    import jax.numpy as jnp
+    from brax.training.acme import running_statistics, specs
+
+    norm = running_statistics.init_state(specs.Array((config.obs_size,), jnp.dtype("float32")))
+    norm = norm.replace(mean=jnp.asarray(params["normalizer/mean"]), std=jnp.asarray(params["normalizer/std"]))
+    pol = {"params": {f"hidden_{i}": {"kernel": jnp.asarray(params[f"policy/hidden_{i}/kernel"]),
+                                      "bias": jnp.asarray(params[f"policy/hidden_{i}/bias"])}
+                      for i in range(len(config.hidden) + 1)}}
+    val = None
+    if value:
+        names = sorted({k.split("/")[1] for k in value}, key=lambda s: int(s.split("_")[1]))
+        val = {"params": {n: {"kernel": jnp.asarray(value[f"value/{n}/kernel"]),
+                              "bias": jnp.asarray(value[f"value/{n}/bias"])} for n in names}}
+    return norm, pol, val
