@@ -297,6 +297,7 @@ def _save_weights(trainer, final: Path, main: bool):
     trainer.save_model(str(tmp))  # gathers sharded weights (FSDP/ZeRO-3); writes on the main process
     trainer.accelerator.wait_for_everyone()
     if main:
+        (tmp / "training_args.bin").unlink(missing_ok=True)  # a pickle; the arguments are in resolved_recipe.yaml
         _replace_dir(tmp, final)
 
 

@@ -51,14 +51,14 @@ def write_implicit_prompt_rows(path: Path, n: int = 64, seed: int = 0) -> Path:
     return path
 
 
-def tiny_recipe(model_dir: Path, data: Path, out: Path, objective: dict, stages: list[dict], **extra) -> dict:
+def tiny_recipe(model_dir: Path, data_path: Path, out: Path, objective: dict, stages: list[dict], **extra) -> dict:
     """A recipe dict sized for CPU: small LoRA, batch 8, fp32, no gradient checkpointing."""
     r = {
         "kind": "llm",
         "name": Path(out).name,
         "model": {"name_or_path": str(model_dir), "dtype": "float32"},
         "peft": {"r": 8, "lora_alpha": 16, "lora_dropout": 0.0},
-        "data": {"train": [{"name": str(data), "split": "train"}]},
+        "data": {"train": [{"name": str(data_path), "split": "train"}]},
         "objective": objective,
         "stages": stages,
         "training": {"per_device_train_batch_size": 8, "gradient_accumulation_steps": 1, "max_length": 64,

@@ -1,0 +1,237 @@
+"""End to end on CPU: recipes train a tiny Llama (built and saved in the test) on a learnable synthetic
+preference, one-step (TA-MPO, conversational data in the dpo-mix-7k layout) and two-step (SFT, then DPO
+against the SFT model); the loss falls, preference accuracy rises, the run folder holds what
+``mpo eval generate --run`` reads, the adapter reloads and generates, and an interrupted run resumes
+from its last checkpoint to the same weights as an uninterrupted one."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+import llm_helpers as H
+import tiny_lm
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("trl")
+
+import llm  # noqa: E402
+from mpo.cli import main  # noqa: E402
+from mpo.errors import ConfigError  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("llm")
+    return {
+        "dir": d,
+        "model": H.save_tiny_model(d / "tiny-llama"),
+        "plain": H.write_rows(d / "prefs.jsonl", n=64, seed=0),
+        "conv": H.write_implicit_prompt_rows(d / "prefs-conv.jsonl", n=64, seed=1),
+    }
+
+
+def metrics(run_dir):
+    return [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+
+
+def stage_logs(run_dir, stage):
+    return [m for m in metrics(run_dir) if m["stage"] == stage and "loss" in m]
+
+
+def check_run_folder(run_dir, model_dir, objective_name, stages):
+    assert (run_dir / "DONE").exists()
+    info = json.loads((run_dir / "run.json").read_text())
+    assert info["status"] == "done"
+    assert info["model"] == {"name_or_path": str(model_dir), "revision": None, "trust_remote_code": False,
+                             "dtype": "float32", "load_in_4bit": False}
+    assert info["tokenizer"]["name_or_path"] == str(model_dir)
+    assert info["tokenizer"]["chat_template"] == tiny_lm.CHAT_TEMPLATE
+    assert info["versions"]["trl"] and info["versions"]["torch"] and "git_commit" in info and info["seed"] == 0
+    resolved = (run_dir / "resolved_recipe.yaml").read_text()
+    assert f"name_or_path: {model_dir}" in resolved and f"name: {objective_name}" in resolved
+    assert "prefs" in resolved  # the dataset names
+    assert (run_dir / "adapter" / "adapter_config.json").is_file()
+    assert (run_dir / "adapter" / "adapter_model.safetensors").is_file()
+    assert (run_dir / "tokenizer" / "tokenizer_config.json").is_file()
+    for i, s in enumerate(stages):
+        sdir = run_dir / "stages" / f"{i}-{s}"
+        assert (sdir / "DONE").exists() and (sdir / "adapter" / "adapter_config.json").is_file()
+        assert any(p.name.startswith("checkpoint-") for p in (sdir / "checkpoints").iterdir())
+    assert not list(run_dir.glob(".*tmp*"))  # nothing half-written left behind
+    return info
+
+
+def preference_margin(model, tok, rows):
+    """Mean of log pi(chosen) - log pi(rejected) over rows (plain-text format)."""
+    out = []
+    with torch.no_grad():
+        for r in rows:
+            lp = []
+            for completion in (r["chosen"], r["rejected"]):
+                p = tok(r["prompt"])["input_ids"]
+                ids = torch.tensor([p + tok(completion + "<eos>")["input_ids"]])
+                logits = model(input_ids=ids).logits[0, :-1].log_softmax(-1)
+                tgt = ids[0, 1:]
+                lp.append(logits[torch.arange(len(tgt)), tgt][len(p) - 1:].sum().item())
+            out.append(lp[0] - lp[1])
+    return sum(out) / len(out)
+
+
+@pytest.mark.slow
+def test_one_step_recipe_ta_mpo_on_conversations(work, tmp_path, capsys):
+    out = tmp_path / "ta-mpo"
+    recipe = H.tiny_recipe(work["model"], work["conv"], out,
+                           {"name": "ta_mpo", "params": {"beta": 2.0, "schedule": "linear", "length_normalize": True}},
+                           [{"name": "po", "kind": "po", "epochs": 4, "learning_rate": 3e-3}],
+                           data={"train": [{"name": str(work["conv"]), "columns": {"prompt": None}}]},
+                           tokenizer={"chat_template": "model"})
+    path = H.write_recipe(tmp_path / "one-step.yaml", recipe)
+    assert main(["train", str(path)]) == 0  # the CLI path
+    assert f"run folder: {out}" in capsys.readouterr().out
+    info = check_run_folder(out, work["model"], "ta_mpo", ["po"])
+    logs = stage_logs(out, "po")
+    assert len(logs) >= 5
+    first, last = logs[0], logs[-1]
+    assert last["loss"] < first["loss"] - 0.5
+    assert last["objective/sft"] < first["objective/sft"] and last["objective/po"] < first["objective/po"]
+    assert last["rewards/accuracies"] > first["rewards/accuracies"] + 0.2 and last["rewards/accuracies"] >= 0.9
+    assert first["objective/alpha"] < 0.2 < 0.7 < last["objective/alpha"]  # a(t) = t moves from SFT to PO
+    done = json.loads((out / "stages" / "0-po" / "DONE").read_text())
+    assert done["reference_forward_passes"] == 0  # reference-free: no reference pass was run
+    assert info["objectives"]["po"]["name"] == "ta_mpo"
+
+    # reload and generate with the chat template
+    model, tok = llm.load_trained(out)
+    prompt = tok.apply_chat_template([{"role": "user", "content": "please name a colour"}], tokenize=False,
+                                     add_generation_prompt=True)
+    ids = tok(prompt, return_tensors="pt")
+    gen = model.generate(**ids, max_new_tokens=6, do_sample=False, pad_token_id=tok.pad_token_id)
+    text = tok.decode(gen[0, ids["input_ids"].shape[1]:])
+    words = text.replace("<eos>", " ").split()
+    assert words[:3] == ["my", "answer", "is"] and words[3] in tiny_lm.COLOURS, text
+
+
+@pytest.mark.slow
+def test_two_step_recipe_sft_then_dpo_and_resume(work, tmp_path):
+    def recipe(out, callbacks_stop=None):
+        return H.tiny_recipe(work["model"], work["plain"], out, {"name": "dpo", "params": {"beta": 0.5}},
+                             [{"name": "sft", "kind": "sft", "epochs": 2, "learning_rate": 3e-3},
+                              {"name": "po", "kind": "po", "epochs": 2, "learning_rate": 3e-3,
+                               "training": {"logging_steps": 1}}])
+
+    # -- an uninterrupted run
+    full = tmp_path / "full"
+    path = H.write_recipe(tmp_path / "two-step.yaml", recipe(full))
+    run_dir = llm.train(path)
+    assert run_dir == full
+    info = check_run_folder(full, work["model"], "dpo", ["sft", "po"])
+    assert [s["name"] for s in info["stages"]] == ["sft", "po"]
+    sft, po = stage_logs(full, "sft"), stage_logs(full, "po")
+    assert sft[-1]["loss"] < sft[0]["loss"] - 0.3 and sft[-1]["logps/chosen"] > sft[0]["logps/chosen"]
+    # the PO stage's reference is the SFT model: at its first step policy == reference, so the loss is log 2
+    assert po[0]["loss"] == pytest.approx(math.log(2), abs=1e-5) and po[0]["rewards/margins"] == pytest.approx(0, abs=1e-5)
+    assert po[-1]["loss"] < 0.3 and po[-1]["rewards/accuracies"] >= 0.9
+    assert json.loads((full / "stages" / "1-po" / "DONE").read_text())["reference_forward_passes"] > 0
+    assert json.loads((full / "stages" / "0-sft" / "DONE").read_text())["reference_forward_passes"] == 0
+
+    model, tok = llm.load_trained(full)
+    held_out = tiny_lm.preference_rows(16, seed=99)
+    assert preference_margin(model, tok, held_out) > 1.0
+    base = model.get_base_model()
+    with model.disable_adapter():
+        assert preference_margin(base, tok, held_out) < 0.5
+
+    # -- the same recipe interrupted in the PO stage, after its checkpoint at step 10, then resumed
+    from transformers import TrainerCallback
+
+    class Stop(Exception):
+        pass
+
+    class StopAt(TrainerCallback):
+        def on_step_end(self, args, state, control, **kw):
+            if args.run_name.endswith("/po") and state.global_step == 12:
+                raise Stop
+
+    cut = tmp_path / "cut"
+    path = H.write_recipe(tmp_path / "two-step-cut.yaml", recipe(cut))
+    with pytest.raises(Stop):
+        llm.train(path, callbacks=[StopAt()])
+    assert not (cut / "DONE").exists() and not (cut / "adapter").exists()
+    assert json.loads((cut / "run.json").read_text())["status"] == "running"
+    assert (cut / "stages" / "0-sft" / "DONE").exists() and not (cut / "stages" / "1-po" / "DONE").exists()
+    assert (cut / "stages" / "1-po" / "checkpoints" / "checkpoint-10" / "trainer_state.json").exists()
+    class CountSteps(TrainerCallback):
+        steps = []
+
+        def on_step_end(self, args, state, control, **kw):
+            self.steps.append((args.run_name, state.global_step))
+
+    counter = CountSteps()
+    llm.train(path, callbacks=[counter])  # resumes: skips the finished SFT stage, continues PO from checkpoint-10
+    assert [s for _, s in counter.steps] == list(range(11, 17)) and {n for n, _ in counter.steps} == {f"{cut.name}/po"}
+    check_run_folder(cut, work["model"], "dpo", ["sft", "po"])
+    steps = [m["step"] for m in stage_logs(cut, "po")]
+    assert steps == sorted(set(steps)) == [m["step"] for m in stage_logs(full, "po")]  # no step logged twice
+    from safetensors.torch import load_file
+
+    a = load_file(full / "adapter" / "adapter_model.safetensors")
+    b = load_file(cut / "adapter" / "adapter_model.safetensors")
+    assert a.keys() == b.keys()
+    assert max((a[k] - b[k]).abs().max().item() for k in a) < 1e-5
+    for x, y in zip(stage_logs(full, "po"), stage_logs(cut, "po")):
+        assert x["loss"] == pytest.approx(y["loss"], abs=1e-5)
+
+    # a finished run is left alone; another recipe cannot write into it
+    assert llm.train(path) == cut
+    other = recipe(cut)
+    other["objective"]["params"]["beta"] = 0.1
+    with pytest.raises(ConfigError, match="holds a run of a different recipe"):
+        llm.train(H.write_recipe(tmp_path / "other.yaml", other))
+
+
+def test_unknown_training_arguments_fail_before_loading(work, tmp_path):
+    recipe = H.tiny_recipe(work["model"], work["plain"], tmp_path / "x", {"name": "cpo"}, [{"name": "po"}],
+                           training={"extra": {"warmup_ratioo": 0.1}})
+    with pytest.raises(ConfigError, match="training.extra.warmup_ratioo: not a DPOConfig/TrainingArguments field"):
+        llm.train(H.write_recipe(tmp_path / "x.yaml", recipe))
+    assert not (tmp_path / "x").exists()
+
+
+def test_conversational_data_without_template_is_refused(work, tmp_path):
+    from transformers import AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(work["model"])
+    tok.chat_template = None
+    bare = tmp_path / "bare-tok"
+    tok.save_pretrained(bare)
+    recipe = H.tiny_recipe(work["model"], work["conv"], tmp_path / "y", {"name": "cpo"}, [{"name": "po"}],
+                           data={"train": [{"name": str(work["conv"]), "columns": {"prompt": None}}]},
+                           tokenizer={"name_or_path": str(bare)})
+    with pytest.raises(ConfigError, match="tokenizer.chat_template: the data is conversational"):
+        llm.train(H.write_recipe(tmp_path / "y.yaml", recipe))
+
+
+def test_data_mixing_and_columns(work, tmp_path):
+    from llm.data import build_split
+    from llm.recipe import DatasetSpec, ColumnsSpec
+
+    renamed = tmp_path / "renamed.jsonl"
+    with open(renamed, "w") as f:
+        for r in tiny_lm.preference_rows(20, seed=5):
+            f.write(json.dumps({"question": r["prompt"], "good": r["chosen"], "bad": r["rejected"], "x": 1}) + "\n")
+    ds = build_split([DatasetSpec(str(work["plain"]), fraction=0.25),
+                      DatasetSpec(str(renamed), columns=ColumnsSpec("question", "good", "bad"))], seed=0)
+    assert len(ds) == 16 + 20 and ds.column_names == ["prompt", "chosen", "rejected"]
+    again = build_split([DatasetSpec(str(work["plain"]), fraction=0.25),
+                         DatasetSpec(str(renamed), columns=ColumnsSpec("question", "good", "bad"))], seed=0)
+    assert ds["chosen"] == again["chosen"]  # reproducible from (recipe, seed)
+    conv = build_split([DatasetSpec(str(work["conv"]), columns=ColumnsSpec(prompt=None))], seed=0)
+    row = conv[0]
+    assert row["prompt"][0]["role"] == "user" and row["chosen"][0]["role"] == "assistant" and len(row["chosen"]) == 1
+    from mpo.errors import InputError
+
+    with pytest.raises(InputError, match="no column 'good'"):
+        build_split([DatasetSpec(str(work["plain"]), columns=ColumnsSpec("prompt", "good", "bad"))], seed=0)
