@@ -132,6 +132,38 @@ def _lc_files_from(path: Path | None):
         glm_winrate.hf_hub_download = original
 
 
+def _annotator_class():
+    """AlpacaEval's PairwiseAnnotator, reading its cache with float preferences.
+
+    pandas reads a cache of whole-number preferences (1.0, 2.0: any discrete judge, or a sure weighted
+    one) as int64; alpaca_eval 0.6.6 then writes 1.5 (draws) into that column, which pandas >= 3 refuses.
+    """
+    from alpaca_eval.annotators import PairwiseAnnotator
+
+    class FloatCachePairwiseAnnotator(PairwiseAnnotator):
+        def load_(self, path=None):
+            super().load_(path)
+            df = self.df_annotations
+            if df is not None and self.annotation_key in df.columns:
+                df[self.annotation_key] = df[self.annotation_key].astype(float)
+
+    return FloatCachePairwiseAnnotator
+
+
+def winrate_of_judged(annotations) -> dict:
+    """AlpacaEval's ``get_winrate`` on the rows the judge answered (it fails when none did, 0.6.6)."""
+    import pandas as pd
+    from alpaca_eval.metrics import get_winrate
+
+    df = pd.DataFrame(list(annotations)) if not isinstance(annotations, pd.DataFrame) else annotations
+    pref = pd.to_numeric(df["preference"], errors="coerce")
+    ok = df[pref.notna()].assign(preference=pref[pref.notna()].astype(float))
+    if ok.empty:
+        return {"win_rate": float("nan"), "standard_error": float("nan"), "n_wins": 0, "n_wins_base": 0,
+                "n_draws": 0, "n_total": 0, "discrete_win_rate": float("nan")}
+    return get_winrate(ok)
+
+
 def load_reference(reference: str, cache_dir=None) -> tuple[list[dict], dict]:
     if reference == official.OFFICIAL:
         rows, info = official.eval_set(cache_dir=cache_dir)
@@ -188,6 +220,8 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     """Run AlpacaEval on one model's outputs; returns the summary (also written to ``out_dir/summary.json``)."""
     import pandas as pd
 
+    jd = load_judge(judge, model=judge_model, base_url=judge_base_url, overrides=judge_overrides,
+                    fn_completions=fn_completions)   # config errors first, before any data is read
     model_path = Path(model_outputs)
     model = load_outputs(model_path, default_generator=name)
     if name:
@@ -206,8 +240,6 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     if lc_mode == "require" and lc_path is None:
         raise InputError(f"the length-controlled win rate was required but cannot be computed: {lc_reason}")
 
-    jd = load_judge(judge, model=judge_model, base_url=judge_base_url, overrides=judge_overrides,
-                    fn_completions=fn_completions)
     out = Path(out_dir) if out_dir is not None else model_path.parent / "alpaca_eval" / jd.name
     jd.write(out)
     cache = out / f"annotations_cache_{jd.digest[:12]}.json"
@@ -220,8 +252,8 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
         leaderboard, annotations = ae.evaluate(
             model_outputs=pd.DataFrame(model), reference_outputs=pd.DataFrame(ref),
             annotators_config=str(jd.config_path), name=generator, output_path=None, precomputed_leaderboard=None,
-            is_return_instead_of_print=True, fn_metric="get_winrate", sort_by="win_rate", is_cache_leaderboard=False,
-            caching_path=str(cache), seed=seed, **kwargs)
+            is_return_instead_of_print=True, fn_metric=winrate_of_judged, sort_by="win_rate", is_cache_leaderboard=False,
+            caching_path=str(cache), seed=seed, Annotator=_annotator_class(), **kwargs)
     df = pd.DataFrame(annotations)
     if len(df) != len(model):
         raise InputError(f"AlpacaEval returned {len(df)} annotations for {len(model)} instructions; rows were lost in "
@@ -241,8 +273,11 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     if lc_path is not None:
         from alpaca_eval.metrics import get_length_controlled_winrate
 
+        import warnings
+
         lc_df = df.copy()
-        with _quiet_root(), _lc_files_from(lc_path):
+        with _quiet_root(), _lc_files_from(lc_path), warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)  # scikit-learn's, about alpaca_eval's GLM arguments
             m = get_length_controlled_winrate(lc_df, save_weights_dir=out / "lc_weights")
         lc = {"length_controlled_winrate": json_safe(m["length_controlled_winrate"]),
               "lc_standard_error": json_safe(m["lc_standard_error"])}

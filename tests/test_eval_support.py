@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from tiny_lm import instructions as tiny_instructions
+from tiny_lm import FILLER, instructions as tiny_instructions  # noqa: F401  (FILLER used by the tests)
 
 TINY_TEMPLATE = "<|im_start|>system\nyou are a judge .\n<|im_end|>\n<|im_start|>user\n{instruction} . one : {output_1} . " \
                 "two : {output_2} . which is good ?\n<|im_end|>"
@@ -186,7 +186,7 @@ def prefer_marker(prompts, marker: str = "MODEL"):
     out = []
     for p in prompts:
         a, b = _pair(p)
-        out.append(_answer(0.999 if marker in a and marker not in b else 0.001 if marker in b and marker not in a
+        out.append(_answer(1.0 if marker in a and marker not in b else 0.0 if marker in b and marker not in a
                            else 0.5))
     return _result(out)
 
@@ -197,6 +197,24 @@ def content_score(prompts):
         return sum((ord(c) * (i + 1)) % 13 for i, c in enumerate(text)) / (1 + len(text)) + 0.15 * len(text.split())
 
     return _result([_answer(1 / (1 + math.exp(-(score(a) - score(b))))) for a, b in map(_pair, prompts)])
+
+
+FLAKY_SEEN: set = set()
+FLAKY_CALLS = [0]
+
+
+def flaky(prompts):
+    """Fails (unreadable answer) the first time it sees every other instruction; answers thereafter."""
+    out = []
+    for p in prompts:
+        FLAKY_CALLS[0] += 1
+        q = re.search(r"Instruction: (q\d+)", p).group(1)
+        if int(q[1:]) % 2 == 0 and q not in FLAKY_SEEN:
+            FLAKY_SEEN.add(q)
+            out.append(unreadable([p])["completions_all"][0])
+        else:
+            out.append(content_score([p])["completions_all"][0])
+    return _result(out)
 
 
 def unreadable(prompts):
