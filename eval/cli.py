@@ -90,7 +90,7 @@ def cmd_generate(args) -> int:
         spec = g.spec_from_run(args.run, trust_remote_code=args.trust_remote_code, dtype=args.dtype,
                                chat_template=template)
         out = Path(args.out) if args.out else Path(args.run) / "eval"
-        name = args.name or Path(args.run).resolve().name
+        name = args.name or g.read_run_json(args.run).get("name") or Path(args.run).resolve().name
     else:
         if not args.out:
             raise ConfigError("--out DIR is required with --model (with --run the outputs go to RUN_DIR/eval)")

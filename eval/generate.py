@@ -115,7 +115,12 @@ def read_run_json(run_dir) -> dict:
 
 def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = None,
                   chat_template: str | None = None) -> ModelSpec:
-    """The ModelSpec of a training run's folder (run.json, adapter/, optional tokenizer/)."""
+    """The ModelSpec of a training run's folder (run.json, adapter/ or model/, optional tokenizer/).
+
+    The layout is the one ``mpo train`` writes (llm/runner.py): run.json with the model and tokenizer
+    records, ``status`` and ``weights`` ("adapter" or "model"), the final LoRA adapter in adapter/ (full
+    fine-tuning: the weights in model/), the tokenizer with its chat template in tokenizer/, DONE last.
+    """
     run_dir = Path(run_dir)
     doc = read_run_json(run_dir)
     src = run_dir / "run.json"
@@ -128,14 +133,28 @@ def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = 
     run_dtype = _get(doc, "model.dtype", src, str, required=False) or "auto"
     tok_name = _get(doc, "tokenizer.name_or_path", src, str, required=False) or name
     tok_template = _get(doc, "tokenizer.chat_template", src, str, required=False)
+    status = doc.get("status")
+    if status is not None and status != "done" and not (run_dir / "DONE").exists():
+        raise ConfigError(f"{src}: the training run is unfinished (status {status!r}, no DONE marker); finish it "
+                          f"with `mpo train RECIPE` (it resumes), or evaluate a stage's adapter with --model "
+                          f"{name} --adapter {run_dir}/stages/<stage>/adapter")
+    if _get(doc, "model.load_in_4bit", src, bool, required=False):
+        log.warning("%s: trained on a 4-bit base; generating with the base in %s (4-bit loading is not done here)",
+                    src, dtype or run_dtype)
     saved_tok = run_dir / "tokenizer"
     adapter = run_dir / "adapter"
-    if not (adapter / "adapter_config.json").is_file():
+    if doc.get("weights") == "model" or (not adapter.exists() and (run_dir / "model" / "config.json").is_file()):
+        if not (run_dir / "model" / "config.json").is_file():
+            raise FileFormatError(f"{run_dir / 'model'}: run.json says the run saved full weights there, but there "
+                                  f"is no config.json")
+        name, revision, adapter = str(run_dir / "model"), None, None   # full fine-tuning: the weights themselves
+    elif not (adapter / "adapter_config.json").is_file():
         raise FileFormatError(f"{adapter}: no adapter_config.json; a training run folder holds its LoRA adapter "
                               f"saved with save_pretrained in adapter/ (or pass --model and --adapter)")
     return ModelSpec(
         name_or_path=name, revision=revision, trust_remote_code=trust_remote_code, dtype=dtype or run_dtype,
-        adapter=str(adapter), tokenizer=str(saved_tok) if saved_tok.is_dir() else tok_name,
+        adapter=str(adapter) if adapter is not None else None,
+        tokenizer=str(saved_tok) if saved_tok.is_dir() else tok_name,
         tokenizer_revision=None if saved_tok.is_dir() or tok_name != name else revision,
         chat_template=chat_template if chat_template is not None else tok_template, run_dir=str(run_dir))
 

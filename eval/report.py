@@ -160,10 +160,15 @@ def run_folder_labels(run_dir: Path) -> tuple[dict, dict]:
     return labels, sources
 
 
+TA_MPO_NUMBER = {"linear": 1, "quadratic": 2, "sigmoid": 3}   # the thesis's (1), (2), (3)
+
+
 def display_objective(name: str, schedule: str | None = None) -> str:
     base = DISPLAY.get(str(name).lower(), str(name))
     if Path(str(name)).suffix == ".json":
         base = Path(str(name)).stem
+    if schedule and str(name).lower() == "ta_mpo" and schedule in TA_MPO_NUMBER:
+        return f"{base} ({TA_MPO_NUMBER[schedule]})"
     return f"{base} ({schedule})" if schedule else base
 
 

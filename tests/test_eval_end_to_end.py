@@ -55,3 +55,44 @@ def test_generate_judge_report_offline(tiny_assets, offline, tmp_path, capsys):
     assert "| objective | gemma-7b, dpo-mix-7k |" in md and "| DPO |" in md and "| SimPO |" in md
     assert md.count("**") == 2   # one best win rate in the single column; no LC values to mark
     assert (tmp_path / "rep" / "table.csv").is_file() and offline == []
+
+
+@pytest.mark.slow
+def test_a_real_mpo_train_run_folder(tiny_assets, offline, tmp_path, capsys):
+    """`mpo train` (llm/) on the tiny preference data, then `mpo eval generate --run` on its folder: the run
+    folder contract for real; the trained run names colours, so a judge preferring colours favours it."""
+    pytest.importorskip("trl")
+    import yaml
+
+    import tiny_lm
+    import test_eval_support as sup
+
+    data = tmp_path / "prefs.jsonl"
+    data.write_text("".join(json.dumps(r) + "\n" for r in tiny_lm.preference_rows(64, seed=1, conversational=True)))
+    run = tmp_path / "runs" / "tiny-ta-mpo"
+    recipe = {"kind": "llm", "name": "tiny-ta-mpo", "model": {"name_or_path": str(tiny_assets["base"]), "dtype": "float32"},
+              "tokenizer": {"chat_template": "model"}, "peft": {"r": 8, "lora_alpha": 16, "lora_dropout": 0.0},
+              "data": {"train": [{"name": str(data), "split": "train"}]},
+              "objective": {"name": "ta_mpo", "params": {"beta": 2.0, "schedule": "linear", "length_normalize": True}},
+              "stages": [{"name": "po", "kind": "po", "epochs": 4, "learning_rate": 3e-3}],
+              "training": {"per_device_train_batch_size": 8, "gradient_accumulation_steps": 1, "max_length": 64,
+                           "gradient_checkpointing": False, "precision": "fp32", "lr_scheduler_type": "constant",
+                           "warmup_ratio": 0.0, "logging_steps": 5, "save_steps": 100, "use_cpu": True},
+              "output_dir": str(run), "seed": 0}
+    (tmp_path / "r.yaml").write_text(yaml.safe_dump(recipe))
+    assert main(["train", str(tmp_path / "r.yaml")]) == 0
+    inst = str(tiny_assets["instructions"])
+    assert main(["eval", "generate", "--run", str(run), "--instructions", inst, "--max-new-tokens", "6"]) == 0
+    assert main(["eval", "generate", "--model", str(tiny_assets["base"]), "--instructions", inst,
+                 "--max-new-tokens", "6", "--out", str(tmp_path / "base"), "--name", "base"]) == 0
+    outs = json.loads((run / "eval" / "model_outputs.json").read_text())
+    assert {r["generator"] for r in outs} == {"tiny-ta-mpo"}
+    assert sum(r["output"].split()[:3] == ["my", "answer", "is"] for r in outs) >= 4   # it learned something
+    judge = sup.scripted_judge_config(tmp_path / "cfg", "test_eval_support:prefer_colour", name="colour")
+    assert main(["eval", "alpaca", str(run), "--reference", str(tmp_path / "base" / "model_outputs.json"),
+                 "--judge", str(judge)]) == 0
+    s = json.loads((run / "eval" / "alpaca_eval" / "colour" / "summary.json").read_text())
+    assert s["win_rate"] > 75 and s["run_dir"] == str(run)
+    capsys.readouterr()
+    assert main(["eval", "report", str(run), "--out", str(tmp_path / "rep")]) == 0
+    assert "| TA-MPO (1) |" in capsys.readouterr().out      # labels from the run's resolved_recipe.yaml

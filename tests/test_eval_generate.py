@@ -136,11 +136,35 @@ def test_run_folder_contract_errors(tiny_assets, offline, tmp_path, capsys):
     (run / "run.json").write_text(json.dumps(doc))
     with pytest.raises(FileFormatError, match="missing key 'model.name_or_path'"):
         spec_from_run(run, trust_remote_code=True)
+    doc["model"]["name_or_path"] = str(tiny_assets["base"])
+    doc["status"] = "running"
+    (run / "run.json").write_text(json.dumps(doc))
+    (run / "DONE").unlink()
+    with pytest.raises(ConfigError, match="unfinished.*mpo train RECIPE.*stages/<stage>/adapter"):
+        spec_from_run(run, trust_remote_code=True)
     shutil.rmtree(run / "adapter")
     assert main(["eval", "generate", "--run", str(run), "--instructions", str(tiny_assets["instructions"])]) == 2
     assert main(["eval", "generate", "--run", str(tmp_path), "--instructions", str(tiny_assets["instructions"])]) == 2
     err = capsys.readouterr().err
     assert "no run.json" in err and "--model NAME_OR_PATH" in err
+
+
+def test_full_fine_tuning_run_folder(tiny_assets, offline, tmp_path):
+    """weights: "model" -> RUN_DIR/model/ holds the weights; no adapter."""
+    run = tmp_path / "full"
+    shutil.copytree(tiny_assets["run_dpo"], run)
+    shutil.rmtree(run / "adapter")
+    shutil.copytree(tiny_assets["base"], run / "model")
+    doc = json.loads((run / "run.json").read_text())
+    doc["weights"] = "model"
+    (run / "run.json").write_text(json.dumps(doc))
+    spec = spec_from_run(run)
+    assert spec.adapter is None and spec.name_or_path == str(run / "model")
+    generate_outputs(spec, _instr(tiny_assets), tmp_path / "o", GenerationSettings(**SETTINGS), name="f",
+                     device="cpu")
+    generate_outputs(ModelSpec(str(tiny_assets["base"])), _instr(tiny_assets), tmp_path / "b",
+                     GenerationSettings(**SETTINGS), name="f", device="cpu")
+    assert _outputs(tmp_path / "o") == _outputs(tmp_path / "b")
 
 
 def test_tokenizer_without_chat_template_is_an_error(tiny_assets, offline, tmp_path):

@@ -117,5 +117,14 @@ def test_recipe_labels_shapes():
                           "data": {"datasets": [{"name": "argilla/dpo-mix-7k"}, "HuggingFaceH4/ultrafeedback"]}}) == \
         {"objective": "ta_mpo", "objective_schedule": "sigmoid", "model": "google/gemma-7b",
          "dataset": "dpo-mix-7k+ultrafeedback"}
+    # the layout llm/ writes: data.train, objective.params.schedule -> Table 2's TA-MPO (1), (2), (3)
+    from eval.report import display_objective
+
+    lab = recipe_labels({"objective": {"name": "ta_mpo", "params": {"beta": 0.05, "schedule": "quadratic"}},
+                         "data": {"train": [{"name": "argilla/distilabel-capybara-dpo-7k-binarized"}],
+                                  "eval": [{"name": "other/eval-set"}]}})
+    assert lab["dataset"] == "distilabel-capybara-dpo-7k-binarized"
+    assert display_objective(lab["objective"], lab["objective_schedule"]) == "TA-MPO (2)"
+    assert display_objective("simpo") == "SimPO" and display_objective("ta_mpo", "cosine") == "TA-MPO (cosine)"
     assert recipe_labels({"objective": "dpo", "dataset": "argilla/dpo-mix-7k"}) == {"objective": "dpo",
                                                                                    "dataset": "dpo-mix-7k"}

@@ -99,10 +99,13 @@ def make_run(folder: Path, base: Path, objective: str = "dpo", dataset: str = "a
     (folder / "run.json").write_text(json.dumps({
         "model": {"name_or_path": str(base), "revision": None, "trust_remote_code": False, "dtype": "float32"},
         "tokenizer": {"name_or_path": str(base), "chat_template": None},
-        "objective": {"name": objective}}))
+        "name": folder.name, "status": "done", "weights": "adapter"}))
+    # as llm/runner.py writes it (data.train: a list of datasets; objective.params)
     (folder / "resolved_recipe.yaml").write_text(
-        f"kind: llm\nmodel:\n  name_or_path: {base_name or base}\nobjective:\n  name: {objective}\n"
-        f"data:\n  datasets:\n    - name: {dataset}\n      split: train\nseed: 0\n")
+        f"kind: llm\nname: {folder.name}\nmodel:\n  name_or_path: {base_name or base}\n"
+        f"objective:\n  name: {objective}\n  params: {{beta: 0.05}}\n"
+        f"data:\n  train:\n    - name: {dataset}\n      split: train\nseed: 0\n")
+    (folder / "DONE").write_text(json.dumps({"status": "done"}))
     return folder
 
 
@@ -241,3 +244,17 @@ def tiny_assets(tmp_path_factory):
             run_simpo=make_run(root / "run_simpo", base, objective="simpo", lora_seed=2, base_name="google/gemma-7b"),
             instructions=write_instructions(root / "instructions.json", n=6))
     return dict(_ASSETS)
+
+
+def prefer_colour(prompts):
+    """Prefers "my answer is <colour> ." (what the tiny preference data teaches) over anything else."""
+    from tiny_lm import COLOURS
+
+    def has(text):
+        w = text.split()
+        return w[:3] == ["my", "answer", "is"] and len(w) > 3 and w[3] in COLOURS
+
+    out = []
+    for a, b in map(_pair, prompts):
+        out.append(_answer(0.5 if has(a) == has(b) else 0.95 if has(a) else 0.05))
+    return _result(out)

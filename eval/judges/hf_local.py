@@ -134,7 +134,11 @@ def hf_logprob_completions(
         results[i] = {"logprobs": {"content": [{"token": "", "logprob": None, "top_logprobs": []}]},
                       "text": ""}
     order = [i for i in order if i not in set(too_long)]
+    from tqdm.auto import tqdm
+
     t0 = time.time()
+    bar = tqdm(total=len(order), unit="pair", desc=f"judge {model_name.rstrip('/').rsplit('/', 1)[-1]}",
+               dynamic_ncols=True, leave=False)
     for k in range(0, len(order), batch_size):
         idx = order[k:k + batch_size]
         batch = tok.pad({"input_ids": [enc[i] for i in idx]}, return_tensors="pt")
@@ -151,6 +155,8 @@ def hf_logprob_completions(
             results[i] = {"logprobs": {"content": [{"token": best["token"], "logprob": best["logprob"],
                                                     "top_logprobs": top}]},
                           "text": best["token"]}
+        bar.update(len(idx))
+    bar.close()
     per = (time.time() - t0) / n
     return dict(completions=[r["text"] for r in results], completions_all=results,
                 price_per_example=[0.0] * n, time_per_example=[per] * n)
