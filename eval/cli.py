@@ -161,13 +161,24 @@ def cmd_report(args) -> int:
 # -- registration ----------------------------------------------------------------------------------
 
 
+class _Fmt(argparse.HelpFormatter):
+    """Shows a default only where there is one worth showing (not None/False, not already in the text)."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        d = action.default
+        if d is not None and d is not False and d != argparse.SUPPRESS and "default" not in text and action.option_strings:
+            text += " (default: %(default)s)"
+        return text
+
+
 def register(sub) -> None:
     p = sub.add_parser("eval", help="AlpacaEval: generate outputs, judge them, tabulate runs (docs/eval.md)",
                        description="AlpacaEval evaluation of fine-tuned LLMs (see docs/eval.md)")
     ev = p.add_subparsers(dest="eval_command", required=True, metavar="{generate,alpaca,report}")
 
     s = ev.add_parser("generate", help="outputs of a model (+ LoRA adapter) for an instruction set, AlpacaEval format",
-                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                      formatter_class=_Fmt)
     src = s.add_argument_group("model (one of --run or --model)")
     src.add_argument("--run", metavar="RUN_DIR", help="a training run folder (run.json, adapter/, tokenizer/)")
     src.add_argument("--model", metavar="NAME_OR_PATH", help="a base model (Hub name or local folder)")
@@ -182,17 +193,18 @@ def register(sub) -> None:
                    help="the official 805 AlpacaEval instructions (Hub or HF cache) or a local file "
                         "(.json/.jsonl/.csv/.parquet with an 'instruction' column)")
     s.add_argument("--limit", type=int, default=None, help="only the first N instructions (smoke tests)")
-    s.add_argument("--dataset-name", default=None, help="'dataset' field of the outputs (default: the file's stem)")
+    s.add_argument("--dataset-name", default=None, help="'dataset' field of the outputs (default: the file's stem; official: its own)")
     s.add_argument("--out", metavar="DIR", help="output folder (default with --run: RUN_DIR/eval)")
-    s.add_argument("--name", help="the 'generator' name (default: the run folder's name)")
+    s.add_argument("--name", help="the 'generator' name (default: run.json's name or the folder's; with --model: "
+                                  "the model's folder name [+adapter's])")
     gs = s.add_argument_group("generation settings (recorded in generation.json)")
-    gs.add_argument("--max-new-tokens", type=int, default=2048)
+    gs.add_argument("--max-new-tokens", type=int, default=2048, help="most tokens generated per instruction")
     gs.add_argument("--sample", action="store_true", help="sample instead of greedy decoding")
     gs.add_argument("--temperature", type=float, default=0.7, help="with --sample")
     gs.add_argument("--top-p", type=float, default=1.0, help="with --sample")
     gs.add_argument("--top-k", type=int, default=0, help="with --sample; 0 = off")
     gs.add_argument("--seed", type=int, default=0, help="with --sample; batch b uses seed + b")
-    gs.add_argument("--batch-size", type=int, default=8)
+    gs.add_argument("--batch-size", type=int, default=8, help="instructions per generate() call")
     gs.add_argument("--system-prompt", default=None, help="a system message before each instruction")
     gs.add_argument("--no-merge", action="store_true", help="keep the LoRA adapter unmerged")
     s.add_argument("--device", default="auto", help="auto, cpu, cuda, cuda:N")
@@ -201,7 +213,7 @@ def register(sub) -> None:
     s.set_defaults(fn=cmd_generate)
 
     s = ev.add_parser("alpaca", help="judge model outputs against reference outputs with alpaca_eval.evaluate",
-                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                      formatter_class=_Fmt)
     s.add_argument("target", metavar="RUN_DIR|EVAL_DIR|OUTPUTS",
                    help="a training run folder (uses RUN_DIR/eval/model_outputs.json), an eval folder, or an outputs file")
     s.add_argument("--reference", default="official", metavar="official|FILE",
@@ -229,7 +241,7 @@ def register(sub) -> None:
     s.set_defaults(fn=cmd_alpaca)
 
     s = ev.add_parser("report", help="several judged runs as a Table-2-style Markdown and CSV table",
-                      formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+                      formatter_class=_Fmt)
     s.add_argument("runs", nargs="+", metavar="RUN",
                    help="training run folders, eval folders, alpaca_eval/<judge> folders or summary.json files")
     s.add_argument("--judge", default=None, help="which judge's results, when a run has several")

@@ -74,7 +74,7 @@ def eval_set(local_file=None, revision: str | None = None, cache_dir=None) -> tu
             raise InputError(
                 f"the official AlpacaEval set is not available: {e}. On a machine without Hub access pass a "
                 f"local file instead (--instructions FILE / --reference FILE, e.g. a copy of {EVAL_SET_FILE} "
-                f"made with `huggingface-cli download {REPO_ID} {EVAL_SET_FILE} --repo-type dataset` elsewhere), "
+                f"made with `hf download {REPO_ID} {EVAL_SET_FILE} --repo-type dataset` elsewhere), "
                 f"or fill the Hugging Face cache on a connected machine first") from None
     rows = load_outputs(path, default_generator="gpt4_1106_preview")
     info.update(sha256=sha256_file(path), n=len(rows))

@@ -15,7 +15,7 @@ from mpo.cli import main
 from mpo.errors import InputError
 
 import test_eval_support as sup
-from test_eval_support import offline  # noqa: F401  (fixture)
+from test_eval_support import offline, offline_but_loopback  # noqa: F401  (fixtures)
 
 N = 24
 
@@ -220,3 +220,23 @@ def test_length_controlled_on_the_official_instructions(tmp_path, offline):
                        official_set=str(official))
     assert s3["length_controlled_winrate"] is None and "df_gamed.csv is not available" in s3["length_controlled_reason"]
     assert offline == []
+
+
+def test_vllm_judge_config_against_an_openai_compatible_server(tmp_path, offline_but_loopback, monkeypatch):
+    """The thesis's judge config, unchanged but for the URL, through AlpacaEval's openai_completions to a fake
+    `vllm serve` on 127.0.0.1: the requests are what vLLM expects and the logprobs become weighted preferences."""
+    model, ref = _files(tmp_path, n=8, same={2})
+    monkeypatch.setenv("OPENAI_API_KEY", "token-abc123")
+    with sup.FakeOpenAIServer() as server:
+        s = judge_outputs(model, reference=str(ref), judge="vllm_llama31_70b", judge_base_url=server.url,
+                          out_dir=tmp_path / "o")
+    assert len(server.requests) == 7                              # the identical pair is not sent
+    req = server.requests[0]
+    assert req["path"] == "/v1/chat/completions" and req["auth"] == "Bearer token-abc123"
+    body = req["body"]
+    assert body["model"] == "meta-llama/Llama-3.1-70B-Instruct" and body["max_tokens"] == 1
+    assert body["logprobs"] is True and body["top_logprobs"] == 5 and body["temperature"] == 1
+    assert [m["role"] for m in body["messages"]] == ["system", "user"]   # AlpacaEval's ChatML -> messages
+    assert s["judge"]["weighted"] and s["n_total"] == 8 and s["n_draws"] == 1
+    assert s["win_rate"] == pytest.approx(100 * (7 * 0.97 + 0.5) / 8, abs=1e-6)
+    assert offline_but_loopback == []

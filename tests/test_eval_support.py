@@ -258,3 +258,81 @@ def prefer_colour(prompts):
     for a, b in map(_pair, prompts):
         out.append(_answer(0.5 if has(a) == has(b) else 0.95 if has(a) else 0.05))
     return _result(out)
+
+
+# -- a stand-in for vLLM's OpenAI-compatible server (loopback only) ------------------------------------
+
+
+class FakeOpenAIServer:
+    """Answers /v1/chat/completions like `vllm serve` with logprobs: prefers the output containing MODEL.
+
+    Records every request body. Runs on 127.0.0.1 in a thread; use as a context manager.
+    """
+
+    def __init__(self):
+        import http.server
+        import threading
+
+        self.requests = []
+        outer = self
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def log_message(self, *a):
+                pass
+
+            def do_POST(self):
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                outer.requests.append({"path": self.path, "auth": self.headers.get("Authorization"), "body": body})
+                text = body["messages"][-1]["content"]
+                # the clf prompt lists output_1 under "m" and output_2 under "M"
+                first, second = text.split('"model_identifier": "m"')[1].split('"model_identifier": "M"')
+                p_m = 0.97 if "MODEL" in first and "MODEL" not in second else \
+                    0.03 if "MODEL" in second and "MODEL" not in first else 0.5
+                top = [{"token": "m", "logprob": math.log(p_m), "bytes": [109]},
+                       {"token": "M", "logprob": math.log(1 - p_m), "bytes": [77]}]
+                best = max(top, key=lambda t: t["logprob"])
+                doc = {"id": "cmpl-1", "object": "chat.completion", "created": 0, "model": body["model"],
+                       "choices": [{"index": 0, "finish_reason": "length",
+                                    "message": {"role": "assistant", "content": best["token"]},
+                                    "logprobs": {"content": [{**best, "top_logprobs": top}]}}],
+                       "usage": {"prompt_tokens": 100, "completion_tokens": 1, "total_tokens": 101}}
+                data = json.dumps(doc).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(data)))
+                self.end_headers()
+                self.wfile.write(data)
+
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self.httpd.shutdown()
+        self.httpd.server_close()
+
+
+@pytest.fixture
+def offline_but_loopback(monkeypatch, tmp_path):
+    """Like ``offline`` but connects to 127.0.0.1 go through (for the fake server)."""
+    for k in ("HF_HUB_OFFLINE", "HF_DATASETS_OFFLINE", "TRANSFORMERS_OFFLINE"):
+        monkeypatch.setenv(k, "1")
+    for k in ("OPENAI_API_BASE", "OPENAI_CLIENT_CONFIG_PATH", "HTTP_PROXY", "HTTPS_PROXY", "ALL_PROXY",
+              "http_proxy", "https_proxy", "all_proxy"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("NO_PROXY", "127.0.0.1,localhost")
+    attempts = []
+    real_connect = socket.socket.connect
+
+    def guarded(self, address, *a, **k):
+        if self.family in (socket.AF_INET, socket.AF_INET6) and address[0] not in ("127.0.0.1", "::1", "localhost"):
+            attempts.append(address)
+            raise NetworkBlocked(f"network blocked in tests: connect to {address}")
+        return real_connect(self, address, *a, **k)
+
+    monkeypatch.setattr(socket.socket, "connect", guarded)
+    yield attempts
