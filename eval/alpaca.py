@@ -257,7 +257,7 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     df = pd.DataFrame(annotations)
     if len(df) != len(model):
         raise InputError(f"AlpacaEval returned {len(df)} annotations for {len(model)} instructions; rows were lost in "
-                         f"the join (duplicated or altered instructions?). Nothing was written to {out}")
+                         f"the join (duplicated or altered instructions?); no results were written to {out}")
     pos = {s: i for i, s in enumerate(order)}
     df.index = [pos[s] for s in df["instruction"]]
     df = df.sort_index()

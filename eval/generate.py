@@ -238,7 +238,11 @@ def render_prompts(tokenizer, instructions: Sequence[str], system_prompt: str | 
     for text in instructions:
         messages = ([{"role": "system", "content": system_prompt}] if system_prompt else []) + \
                    [{"role": "user", "content": text}]
-        out.append(tokenizer.apply_chat_template(messages, add_generation_prompt=True, tokenize=False))
+        try:
+            out.append(tokenizer.apply_chat_template(messages, add_generation_prompt=True, tokenize=False))
+        except Exception as e:  # jinja2 TemplateError and friends: e.g. "System role not supported" (gemma)
+            raise ConfigError(f"the chat template cannot render an instruction{' with --system-prompt' if system_prompt else ''}: "
+                              f"{type(e).__name__}: {e}; drop --system-prompt or pass --chat-template FILE") from None
     return out
 
 

@@ -188,3 +188,13 @@ def test_official_set_offline_says_how_to_proceed(offline, capsys, tmp_path):
     rc = main(["eval", "generate", "--model", "some/model", "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert rc == 2 and "official AlpacaEval set is not available" in err and "--instructions FILE" in err
+
+
+def test_template_that_refuses_a_system_prompt(tiny_assets, offline, tmp_path):
+    tpl = ("{% for m in messages %}{% if m['role'] == 'system' %}{{ raise_exception('System role not supported') }}"
+           "{% endif %}<|user|> {{ m['content'] }} {% endfor %}<|assistant|> ")
+    spec = ModelSpec(str(tiny_assets["base"]), chat_template=tpl)
+    with pytest.raises(ConfigError, match="cannot render an instruction with --system-prompt.*System role not supported"):
+        generate_outputs(spec, _instr(tiny_assets), tmp_path / "o",
+                         GenerationSettings(**SETTINGS, system_prompt="be brief"), name="p", device="cpu")
+    assert not (tmp_path / "o" / "model_outputs.partial.jsonl").exists()
