@@ -20,8 +20,11 @@ def cmd_train(args) -> int:
         return 0
     from .runner import train
 
+    import os
+
     run_dir = train(recipe, source=args.recipe)
-    print(f"run folder: {run_dir}")
+    if os.environ.get("RANK", "0") == "0":  # once, under torchrun / accelerate launch
+        print(f"run folder: {run_dir}")
     return 0
 
 

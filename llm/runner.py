@@ -53,9 +53,11 @@ def _replace_dir(tmp: Path, final: Path):
         os.replace(tmp, final)
 
 
-def _tmp_dir(final: Path) -> Path:
-    tmp = final.with_name(f".{final.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
+def _tmp_dir(final: Path, clear: bool = True) -> Path:
+    """The temporary name ``final`` is written under (the same on every process); cleared by the main one."""
+    tmp = final.with_name(f".{final.name}.tmp")
+    if clear:
+        shutil.rmtree(tmp, ignore_errors=True)
     return tmp
 
 
@@ -183,8 +185,6 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     from accelerate import PartialState
     from transformers import set_seed
 
-    state = PartialState()
-    main = state.is_main_process
     if (run_dir / "DONE").exists():
         _check_existing(run_dir, text)
         log.info("%s is complete already (remove it or choose another output_dir to train again)", run_dir)
@@ -197,8 +197,12 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
 
     stage_dirs = [run_dir / "stages" / r.stage_dir_name(i) for i in range(len(r.stages))]
     objectives = [r.stage_objective(i) for i in range(len(r.stages))]
-    for i in range(len(r.stages)):  # bad training arguments fail now, before data or weights load
-        dpo_config(r, i, stage_dirs[i], bool(r.data.eval))
+    # Bad training arguments fail now, before data or weights load. The configs also set up the
+    # distributed state (under accelerate launch / torchrun), so they come before any rank check; the
+    # first one stays alive while the model loads, which lets DeepSpeed ZeRO-3 partition it as it loads.
+    configs = [dpo_config(r, i, stage_dirs[i], bool(r.data.eval)) for i in range(len(r.stages))]
+    state = PartialState()
+    main = state.is_main_process
 
     if main:
         run_dir.mkdir(parents=True, exist_ok=True)
@@ -241,7 +245,7 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
             summaries.append(json.loads((sdir / "DONE").read_text()))
             continue
         obj = objectives[i]
-        args = dpo_config(r, i, sdir, eval_ds is not None)
+        args = configs[i]
         mlog = MetricsLog(run_dir / "metrics.jsonl", st.name, i, enabled=main)
         resume = last_complete_checkpoint(sdir / "checkpoints")
         if resume is not None:
@@ -293,7 +297,8 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
 
 
 def _save_weights(trainer, final: Path, main: bool):
-    tmp = _tmp_dir(final)
+    tmp = _tmp_dir(final, clear=main)
+    trainer.accelerator.wait_for_everyone()
     trainer.save_model(str(tmp))  # gathers sharded weights (FSDP/ZeRO-3); writes on the main process
     trainer.accelerator.wait_for_everyone()
     if main:

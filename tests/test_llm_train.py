@@ -235,3 +235,69 @@ def test_data_mixing_and_columns(work, tmp_path):
 
     with pytest.raises(InputError, match="no column 'good'"):
         build_split([DatasetSpec(str(work["plain"]), columns=ColumnsSpec("prompt", "good", "bad"))], seed=0)
+
+
+@pytest.mark.slow
+def test_two_processes_ddp_on_cpu(work, tmp_path):
+    """torchrun with 2 CPU processes (DDP over gloo): each sees half of every batch, one run folder is
+    written once, by the main process."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "ddp"
+    recipe = H.tiny_recipe(work["model"], work["plain"], out, {"name": "dpo", "params": {"beta": 0.5}},
+                           [{"name": "sft", "kind": "sft", "epochs": 1, "learning_rate": 3e-3},
+                            {"name": "po", "kind": "po", "epochs": 1, "learning_rate": 3e-3}],
+                           training={"per_device_train_batch_size": 4})
+    path = H.write_recipe(tmp_path / "ddp.yaml", recipe)
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(H.ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    res = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m", "mpo.cli",
+                          "train", str(path)], env=env, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.count("run folder:") == 1
+    check_run_folder(out, work["model"], "dpo", ["sft", "po"])
+    for stage in ("0-sft", "1-po"):
+        assert json.loads((out / "stages" / stage / "DONE").read_text())["global_step"] == 64 // (2 * 4)
+    steps = [(m["stage"], m["step"]) for m in metrics(out)]
+    assert len(steps) == len(set(steps))  # each log line written once
+
+
+def test_accelerate_launch_configs_parse():
+    from accelerate.commands.config.config_args import load_config_from_file
+
+    folder = H.ROOT / "recipes" / "accelerate"
+    kinds = {p.stem: str(load_config_from_file(str(p)).distributed_type) for p in folder.glob("*.yaml")}
+    assert kinds == {"single_gpu": "DistributedType.NO", "ddp": "DistributedType.MULTI_GPU",
+                     "fsdp": "DistributedType.FSDP", "deepspeed_zero3": "DistributedType.DEEPSPEED"}
+
+
+@pytest.mark.slow
+def test_full_finetuning_two_step(work, tmp_path):
+    """peft: null trains every weight; the PO stage's reference is a frozen copy of the SFT model."""
+    out = tmp_path / "full-ft"
+    recipe = H.tiny_recipe(work["model"], work["plain"], out, {"name": "dpo", "params": {"beta": 0.5}},
+                           [{"name": "sft", "kind": "sft", "epochs": 1, "learning_rate": 1e-3},
+                            {"name": "po", "kind": "po", "epochs": 1, "learning_rate": 1e-3,
+                             "training": {"logging_steps": 1}}], peft=None)
+    llm.train(H.write_recipe(tmp_path / "full.yaml", recipe))
+    assert (out / "DONE").exists() and (out / "model" / "config.json").is_file() and not (out / "adapter").exists()
+    assert json.loads((out / "run.json").read_text())["weights"] == "model"
+    po = stage_logs(out, "po")
+    assert po[0]["loss"] == pytest.approx(math.log(2), abs=1e-5)  # reference == the SFT model
+    assert po[-1]["loss"] < po[0]["loss"]
+    model, tok = llm.load_trained(out)
+    assert preference_margin(model, tok, tiny_lm.preference_rows(8, seed=98)) > 0
+
+
+def test_four_bit_loading_needs_bitsandbytes(monkeypatch):
+    import importlib.util
+
+    from llm.model import quantization_config
+    from llm.recipe import ModelSpec
+
+    assert quantization_config(ModelSpec("x")) is None
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bitsandbytes" else real(name, *a))
+    with pytest.raises(ConfigError, match="model.load_in_4bit: needs the bitsandbytes package"):
+        quantization_config(ModelSpec("x", load_in_4bit=True))

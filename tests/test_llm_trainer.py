@@ -345,7 +345,13 @@ def test_gradient_checkpointing_changes_nothing(base, tok, rows):
     b = MPOTrainer(copy.deepcopy(base), args=cfg(activation_checkpointing=True,
                                                  activation_checkpointing_kwargs={"use_reentrant": False}, **args),
                    train_dataset=rows, processing_class=tok, peft_config=lora(), objective=mpo.objective("dpo", beta=0.3))
-    b.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+    enable = getattr(b.model, "activation_checkpointing_enable", None)
+    if enable is not None:
+        enable(activation_checkpointing_kwargs={"use_reentrant": False})
+    else:
+        b.model.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+    m = b.model.get_base_model()
+    assert getattr(m, "is_activation_checkpointing", None) or m.is_gradient_checkpointing
     perturb_lora(a.model, b.model)
     batch = first_batch(a)
     assert_same(*loss_and_grads(a, batch), *loss_and_grads(b, batch), tol=1e-6)
@@ -355,3 +361,17 @@ def test_loss_options_of_dpo_config_are_refused(base, tok, rows):
     with pytest.raises(ConfigError, match="loss_type"):
         MPOTrainer(copy.deepcopy(base), args=cfg(loss_type=["hinge"]), train_dataset=rows, processing_class=tok,
                    peft_config=lora(), objective="dpo")
+
+
+def test_precomputed_reference_gives_the_same_loss(base, tok, rows, tmp_path):
+    ref = perturbed_copy(base, seed=5)
+    rows_on_disk = rows.map(lambda x: x, cache_file_name=str(tmp_path / "rows.arrow"))  # precompute caches to disk
+    a = MPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(beta=0.2), train_dataset=rows_on_disk,
+                   processing_class=tok, objective=mpo.objective("dpo", beta=0.2))
+    b = MPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(beta=0.2, precompute_ref_log_probs=True),
+                   train_dataset=rows_on_disk, processing_class=tok, objective=mpo.objective("dpo", beta=0.2))
+    batch_b = first_batch(b)
+    assert "ref_chosen_logps" in batch_b
+    batch_a = {k: v for k, v in batch_b.items() if not k.startswith("ref_")}
+    assert_same(*loss_and_grads(a, batch_a), *loss_and_grads(b, batch_b), tol=1e-5)
+    assert b.reference_forward_passes == 0 and a.reference_forward_passes == 1

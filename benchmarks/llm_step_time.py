@@ -1,0 +1,156 @@
+"""Training-step time of MPOTrainer against TRL's DPOTrainer, side by side in one run.
+
+    python benchmarks/llm_step_time.py [--hidden 256 --layers 4 --batch 8 --steps 30 --rounds 5]
+
+Three trainers on the same tiny Llama (random weights, built here), the same LoRA settings and the same
+synthetic preference data (tests/tiny_lm.py):
+
+    trl-dpo     trl.DPOTrainer, loss_type="sigmoid"
+    mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
+    mpo-<free>  llm.MPOTrainer with a reference-free objective    (goal: <= 0.75 x dpo: no reference pass)
+
+A step is what ``Trainer.train`` runs per optimizer step: ``training_step`` (forward passes, loss, backward,
+metrics) and the optimizer and scheduler steps. Steps of the three trainers alternate one by one, in an
+order that rotates every step, so load from other processes on a shared machine falls on all three alike;
+3 warm-up steps each are not timed. The printed ratios are medians over rounds of the per-round ratios of
+median step times. Nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("HF_HUB_DISABLE_TELEMETRY", "1")
+os.environ.setdefault("TQDM_DISABLE", "1")
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--layers", type=int, default=4)
+    p.add_argument("--batch", type=int, default=8, help="pairs per step")
+    p.add_argument("--rows", type=int, default=256)
+    p.add_argument("--steps", type=int, default=30, help="timed steps per trainer per round")
+    p.add_argument("--rounds", type=int, default=5)
+    p.add_argument("--free", default="simpo", help="the reference-free objective (simpo, cpo, orpo, ta_mpo, ...)")
+    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--json", help="also write the measurements to this file")
+    args = p.parse_args(argv)
+
+    import torch
+    from datasets import Dataset
+    from peft import LoraConfig
+    from trl import DPOConfig, DPOTrainer
+
+    import mpo
+    import tiny_lm
+    from llm import MPOTrainer
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    tok = tiny_lm.tiny_tokenizer()
+    base = tiny_lm.tiny_llama(tok, seed=0, hidden=args.hidden, layers=args.layers)
+    data = Dataset.from_list(tiny_lm.preference_rows(args.rows, seed=0))
+    warmup = 3
+    out = tempfile.mkdtemp(prefix="mpo-bench-")
+    total = warmup + args.steps * args.rounds
+
+    def config():
+        return DPOConfig(output_dir=out, per_device_train_batch_size=args.batch, max_steps=total,
+                         learning_rate=1e-4, bf16=False, activation_checkpointing=False, report_to="none",
+                         save_strategy="no", use_cpu=not torch.cuda.is_available(), disable_tqdm=True, beta=0.1)
+
+    def lora():
+        return LoraConfig(r=8, lora_alpha=16, target_modules="all-linear", lora_dropout=0.0)
+
+    trainers = {
+        "trl-dpo": DPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data, processing_class=tok,
+                              peft_config=lora()),
+        "mpo-dpo": MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data, processing_class=tok,
+                              peft_config=lora(), objective=mpo.objective("dpo", beta=0.1)),
+        f"mpo-{args.free}": MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data, processing_class=tok,
+                                       peft_config=lora(), objective=mpo.objective(args.free)),
+    }
+    names = list(trainers)
+    free = names[2]
+
+    # One training step as Trainer.train runs it: training_step (forward, loss, backward, metrics), then
+    # the optimizer and scheduler steps. Steps of the three trainers alternate, in an order that rotates.
+    batches, sync = {}, torch.cuda.synchronize if torch.cuda.is_available() else (lambda: None)
+    for n, t in trainers.items():
+        t.create_optimizer_and_scheduler(num_training_steps=total)
+        t.state.max_steps, t.state.global_step = total, 0
+        t.current_gradient_accumulation_steps = 1
+        loader = t.get_train_dataloader()
+        batches[n] = [b for _, b in zip(range(len(loader)), loader)]
+
+    def step(n, i):
+        t = trainers[n]
+        inputs = batches[n][i % len(batches[n])]
+        sync()
+        t0 = time.perf_counter()
+        t.training_step(t.model, inputs)
+        t.optimizer.step()
+        t.lr_scheduler.step()
+        t.model.zero_grad(set_to_none=True)
+        t.state.global_step += 1
+        sync()
+        return time.perf_counter() - t0
+
+    for i in range(warmup):
+        for n in names:
+            step(n, i)
+    per_round = {n: [] for n in names}
+    i = warmup
+    for r in range(args.rounds):
+        times = {n: [] for n in names}
+        for _ in range(args.steps):
+            order = names[i % len(names):] + names[:i % len(names)]
+            for n in order:
+                times[n].append(step(n, i))
+            i += 1
+        for n in names:
+            per_round[n].append(statistics.median(times[n]))
+            trainers[n]._metrics["train"].clear()
+        print(f"round {r + 1}/{args.rounds}: " + ", ".join(f"{n} {per_round[n][-1] * 1e3:.1f} ms" for n in names),
+              flush=True)
+
+    def ratio(a, b):
+        return statistics.median(x / y for x, y in zip(per_round[a], per_round[b]))
+
+    res = {
+        "device": "cuda" if torch.cuda.is_available() else f"cpu ({torch.get_num_threads()} threads)",
+        "model": {"hidden": args.hidden, "layers": args.layers, "batch_pairs": args.batch, "lora_r": 8},
+        "median_step_ms": {n: statistics.median(v) * 1e3 for n, v in per_round.items()},
+        "mpo_dpo_over_trl_dpo": ratio("mpo-dpo", "trl-dpo"),
+        f"{free}_over_mpo_dpo": ratio(free, "mpo-dpo"),
+        f"{free}_over_trl_dpo": ratio(free, "trl-dpo"),
+        "reference_forward_passes": {n: getattr(t, "reference_forward_passes", None) for n, t in trainers.items()},
+        "rounds": args.rounds, "steps_per_round": args.steps,
+    }
+    print(f"\n{res['device']}, tiny Llama hidden {args.hidden} x {args.layers} layers, {args.batch} pairs per step, "
+          f"LoRA r 8; {args.rounds} rounds x {args.steps} steps")
+    for n, v in res["median_step_ms"].items():
+        print(f"  {n:<12} {v:8.1f} ms/step")
+    print(f"MPOTrainer(dpo) / DPOTrainer:          {res['mpo_dpo_over_trl_dpo']:.3f}   (goal <= 1.03)")
+    print(f"MPOTrainer({args.free}) / MPOTrainer(dpo):  {res[f'{free}_over_mpo_dpo']:.3f}   (goal <= 0.75)")
+    print(f"MPOTrainer({args.free}) / DPOTrainer:       {res[f'{free}_over_trl_dpo']:.3f}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
