@@ -91,87 +91,116 @@ def test_mjx_step_advances_and_stays_finite():
     assert np.all(np.isfinite(np.asarray(batch.qpos)))
 
 
-def test_brax_mjx_env_reset_and_step():
+@pytest.fixture(scope="module")
+def hopper():
+    """brax's Hopper on the MJX backend, with jitted reset and step (compiled once per module)."""
     import jax
     import jax.numpy as jp
-    import numpy as np
     from brax import envs
 
     env = envs.get_environment("hopper", backend="mjx")
+
+    def strong(tree):
+        # brax's step returns a few weakly typed leaves (ctrl, done, a Python-float metric) where
+        # reset returns strongly typed ones, so a plain jax.jit(env.step) compiles twice when its
+        # output is fed back in (about 10 s each here). Casting every leaf to its own dtype makes
+        # them all strongly typed.
+        def cast(x):
+            x = jp.asarray(x)
+            return x.astype(x.dtype)
+
+        return jax.tree_util.tree_map(cast, tree)
+
+    reset = jax.jit(lambda key: strong(env.reset(key)))
+    step = jax.jit(lambda state, action: strong(env.step(state, action)))
+    return env, reset, step
+
+
+def test_brax_mjx_env_reset_and_step(hopper):
+    import jax
+    import jax.numpy as jp
+    import numpy as np
+
+    env, reset, step = hopper
     assert env.observation_size == 11
     assert env.action_size == 3
 
-    reset = jax.jit(env.reset)
-    step = jax.jit(env.step)
     state = reset(jax.random.PRNGKey(0))
     obs0 = np.asarray(state.obs)
     assert obs0.shape == (11,)
-    state = step(state, jp.full((env.action_size,), 0.3))
-    state = step(state, jp.full((env.action_size,), 0.3))
+    assert np.all(np.isfinite(obs0))
+    for _ in range(3):
+        state = step(state, jp.full((env.action_size,), 0.3))
+    if hasattr(step, "_cache_size"):  # private jax API: checked only where it exists
+        assert step._cache_size() == 1, "env.step was compiled more than once"
 
     assert np.all(np.isfinite(np.asarray(state.obs)))
     assert np.isfinite(float(state.reward))
-    assert not np.allclose(np.asarray(state.obs), obs0)
+    assert not np.allclose(np.asarray(state.obs), obs0), "the hopper should have moved"
     assert float(state.done) in (0.0, 1.0)
 
 
-def test_brax_ppo_trains_on_mjx():
+def test_brax_ppo_trains_on_mjx(hopper):
     import jax
-    import jax.numpy as jp
     import numpy as np
-    from brax import envs
     from brax.training.agents.ppo import networks as ppo_networks
     from brax.training.agents.ppo import train as ppo
 
-    env = envs.get_environment("hopper", backend="mjx")
+    env, reset, _ = hopper
     network_factory = functools.partial(
         ppo_networks.make_ppo_networks,
         policy_hidden_layer_sizes=(16, 16),
         value_hidden_layer_sizes=(16, 16),
     )
-    progress = []
+    snapshots = []
+    # One training epoch of 2 training steps x 2 minibatches x 8 envs x 8 unroll steps. Evaluation
+    # is off: brax's evaluator would compile the physics a third time (reset, training, eval).
     make_policy, params, metrics = ppo.train(
         environment=env,
-        num_timesteps=512,
+        num_timesteps=256,
         episode_length=32,
         num_envs=8,
-        num_eval_envs=4,
-        num_evals=2,
+        num_evals=1,
+        run_evals=False,
         unroll_length=8,
         batch_size=8,
         num_minibatches=2,
         num_updates_per_batch=1,
-        learning_rate=3e-4,
+        learning_rate=1e-3,
         normalize_observations=True,
         network_factory=network_factory,
         seed=0,
-        progress_fn=lambda step, m: progress.append((step, dict(m))),
+        policy_params_fn=lambda step, make, p: snapshots.append((step, p)),
     )
 
-    leaves = jax.tree_util.tree_leaves(params)
-    assert leaves, "PPO returned no parameters"
-    assert all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
     assert len(params) == 3  # (normalizer, policy, value)
+    leaves = jax.tree_util.tree_leaves(params)
+    assert leaves and all(np.all(np.isfinite(np.asarray(x))) for x in leaves)
 
-    # At least one training epoch ran and was reported.
-    assert progress and progress[-1][0] >= 512
-    assert "eval/episode_reward" in metrics
-    assert np.isfinite(float(metrics["eval/episode_reward"]))
+    # Training ran: the step counter reached the budget and the policy weights moved.
+    assert [s for s, _ in snapshots] == [0, 256]
+    init_policy = jax.tree_util.tree_leaves(snapshots[0][1][1])
+    final_policy = jax.tree_util.tree_leaves(params[1])
+    assert any(not np.allclose(a, b) for a, b in zip(init_policy, final_policy))
+    # With run_evals=False the returned metrics are the last epoch's training metrics.
+    for name in ("training/policy_loss", "training/v_loss", "training/total_loss"):
+        assert np.isfinite(float(metrics[name])), (name, metrics)
 
-    policy = make_policy(params, deterministic=True)
-    state = jax.jit(env.reset)(jax.random.PRNGKey(1))
-    action, _ = policy(state.obs, jax.random.PRNGKey(2))
-    action = np.asarray(action)
-    assert action.shape == (env.action_size,)
-    assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
-    state = jax.jit(env.step)(state, jp.asarray(action))
-    assert np.all(np.isfinite(np.asarray(state.obs)))
+    # The trained policy acts on an observation of the environment.
+    obs = reset(jax.random.PRNGKey(1)).obs
+    for deterministic in (True, False):
+        policy = make_policy(params, deterministic=deterministic)
+        action, _ = jax.jit(policy)(obs, jax.random.PRNGKey(2))
+        action = np.asarray(action)
+        assert action.shape == (env.action_size,)
+        assert np.all(np.isfinite(action)) and np.all(np.abs(action) <= 1.0)
 
 
 def test_evosax_open_es_ask_tell_minimises():
     import jax
     import jax.numpy as jp
     import numpy as np
+    import optax
     from evosax.algorithms import Open_ES
 
     target = jp.array([1.0, -2.0, 0.5, 3.0])
@@ -180,7 +209,14 @@ def test_evosax_open_es_ask_tell_minimises():
         return jp.sum((x - target) ** 2, axis=-1)
 
     mean = jp.zeros(4)
-    es = Open_ES(population_size=16, solution=mean)
+    # evosax's defaults (SGD with lr 1e-3, std 1.0) barely move in 50 generations: pass the
+    # optimiser and std schedule explicitly, as the seed does (Adam, decaying sigma).
+    es = Open_ES(
+        population_size=16,
+        solution=mean,
+        optimizer=optax.adam(learning_rate=0.1),
+        std_schedule=optax.exponential_decay(init_value=0.1, transition_steps=1, decay_rate=0.999),
+    )
     params = es.default_params
     key = jax.random.PRNGKey(0)
     key, k_init = jax.random.split(key)
@@ -189,9 +225,9 @@ def test_evosax_open_es_ask_tell_minimises():
     key, k_ask, k_tell = jax.random.split(key, 3)
     population, state = es.ask(k_ask, state, params)
     assert population.shape == (16, 4)
-    # Antithetic sampling: the second half mirrors the first around the mean.
+    # Antithetic sampling (on by default): the second half mirrors the first around the mean.
     np.testing.assert_allclose(
-        np.asarray(population[:8] + population[8:]), np.zeros((8, 4)), atol=1e-5
+        np.asarray(population[:8] + population[8:]), np.asarray(2 * mean)[None].repeat(8, 0), atol=1e-5
     )
     fitness = loss(population)
     state, metrics = es.tell(k_tell, population, fitness, state, params)
@@ -207,7 +243,7 @@ def test_evosax_open_es_ask_tell_minimises():
         return state, None
 
     state, _ = jax.lax.scan(generation, state, jax.random.split(key, 50))
-    assert float(loss(state.mean)) < 0.5 * float(loss(mean))
+    assert float(loss(state.mean)) < 0.1 * float(loss(mean))
 
 
 # --------------------------------------------------------------------------------------------------
