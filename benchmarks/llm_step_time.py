@@ -1,6 +1,6 @@
 """Training-step time of MPOTrainer against TRL's DPOTrainer, side by side in one run.
 
-    python benchmarks/llm_step_time.py [--hidden 256 --layers 4 --batch 8 --steps 30 --rounds 5]
+    python benchmarks/llm_step_time.py [--hidden 128 --layers 4 --batch 8 --steps 20 --rounds 5 --free simpo]
 
 Three trainers on the same tiny Llama (random weights, built here), the same LoRA settings and the same
 synthetic preference data (tests/tiny_lm.py):
@@ -38,14 +38,17 @@ os.environ.setdefault("TQDM_DISABLE", "1")
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--hidden", type=int, default=256)
+    p.add_argument("--hidden", type=int, default=128)
     p.add_argument("--layers", type=int, default=4)
     p.add_argument("--batch", type=int, default=8, help="pairs per step")
     p.add_argument("--rows", type=int, default=256)
-    p.add_argument("--steps", type=int, default=30, help="timed steps per trainer per round")
+    p.add_argument("--steps", type=int, default=20, help="timed steps per trainer per round")
     p.add_argument("--rounds", type=int, default=5)
     p.add_argument("--free", default="simpo", help="the reference-free objective (simpo, cpo, orpo, ta_mpo, ...)")
-    p.add_argument("--threads", type=int, default=0, help="torch threads (0: torch's default)")
+    p.add_argument("--threads", type=int, default=1,
+                   help="torch CPU threads (default 1: tiny models gain nothing from more, and on a shared 2-core "
+                        "machine 2 threads per process oversubscribe the cores and swing step times 30x; 0: torch's "
+                        "default)")
     p.add_argument("--json", help="also write the measurements to this file")
     args = p.parse_args(argv)
 

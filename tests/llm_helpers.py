@@ -10,6 +10,7 @@ import json
 import os
 from pathlib import Path
 
+import pytest
 import yaml
 
 import tiny_lm
@@ -81,3 +82,18 @@ def write_recipe(path: Path, recipe: dict) -> Path:
     path = Path(path)
     path.write_text(yaml.safe_dump(recipe, sort_keys=False))
     return path
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_torch_thread():
+    """Tiny models run fastest on one thread, and on a shared 2-core machine two threads per process
+    oversubscribe the cores (measured: a tiny-Llama step 30x slower). Restored after the module."""
+    try:
+        import torch
+    except ImportError:
+        yield
+        return
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

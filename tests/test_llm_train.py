@@ -12,6 +12,7 @@ import math
 import pytest
 
 import llm_helpers as H
+from llm_helpers import one_torch_thread  # noqa: F401  (autouse fixture)
 import tiny_lm
 
 torch = pytest.importorskip("torch")

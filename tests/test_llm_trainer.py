@@ -24,6 +24,7 @@ import copy
 import pytest
 
 import llm_helpers  # noqa: F401  (sets the offline environment)
+from llm_helpers import one_torch_thread  # noqa: F401  (autouse fixture)
 import tiny_lm
 
 torch = pytest.importorskip("torch")
