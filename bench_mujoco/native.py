@@ -118,6 +118,11 @@ class NativeEngine:
                 self._buffers.pop(k), self._models.pop(k)
         return self._buffers[n]
 
+    def chunk_size(self, n: int) -> int:
+        """Environments per thread-pool task: 4 tasks per thread (rollout's default, 10, costs more
+        scheduling than it saves on calls of only frame_skip physics steps)."""
+        return max(1, n // (4 * max(1, self.nthread)))
+
     def physics(self, s: NativeState, action: np.ndarray) -> tuple[NativeState, np.ndarray]:
         """One env step of physics: (next state, substep states (n, frame_skip, nstate))."""
         n = len(s)
@@ -130,7 +135,7 @@ class NativeEngine:
         ctrl[:] = action[:, None, :]
         warm = np.ascontiguousarray(s.warm)
         self._pool.rollout(self._models[n], self._datas, init, ctrl, skip_checks=True, nstep=self.frame_skip,
-                           initial_warmstart=warm, state=out, sensordata=sens)
+                           initial_warmstart=warm, state=out, sensordata=sens, chunk_size=self.chunk_size(n))
         last = out[:, -1]
         q, qd = last[:, self._q].copy(), last[:, self._v].copy()
         if self.frame_skip > 1:
