@@ -64,7 +64,7 @@ def quantization_config(spec: ModelSpec):
                               bnb_4bit_compute_dtype=torch.bfloat16 if compute == "auto" else compute)
 
 
-def load_model(spec: ModelSpec, distributed: bool = False):
+def load_model(spec: ModelSpec):
     """The base causal LM (not yet wrapped with PEFT)."""
     from transformers import AutoModelForCausalLM
 
@@ -73,12 +73,12 @@ def load_model(spec: ModelSpec, distributed: bool = False):
         kwargs["attn_implementation"] = spec.attn_implementation
     q = quantization_config(spec)
     if q is not None:
-        kwargs["quantization_config"] = q
-        if not distributed:
-            import torch
+        import torch
+        from accelerate import PartialState
 
-            if torch.cuda.is_available():
-                kwargs["device_map"] = {"": torch.cuda.current_device()}
+        kwargs["quantization_config"] = q
+        if torch.cuda.is_available():  # 4-bit weights are placed as they load: on this process's GPU
+            kwargs["device_map"] = {"": PartialState().local_process_index}
     model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, **kwargs)
     if q is not None:
         from peft import prepare_model_for_kbit_training

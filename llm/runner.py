@@ -177,6 +177,8 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     if not isinstance(recipe, LLMRecipe):
         source = source or str(recipe)
         recipe = load_recipe(recipe, overrides)
+    elif overrides:
+        raise ConfigError("train(): overrides apply to a recipe file; apply them before validating a recipe object")
     r = resolved(recipe, source)
     run_dir = Path(r.output_dir)
     text = dump_yaml(r)
@@ -230,7 +232,7 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         tokenizer.save_pretrained(str(tmp))
         _replace_dir(tmp, tok_dir)
 
-    model = load_model(r.model, distributed=state.num_processes > 1)
+    model = load_model(r.model)
     if r.model.adapter is not None:
         from peft import PeftModel
 

@@ -280,8 +280,14 @@ def test_full_finetuning_two_step(work, tmp_path):
     recipe = H.tiny_recipe(work["model"], work["plain"], out, {"name": "dpo", "params": {"beta": 0.5}},
                            [{"name": "sft", "kind": "sft", "epochs": 1, "learning_rate": 1e-3},
                             {"name": "po", "kind": "po", "epochs": 1, "learning_rate": 1e-3,
-                             "training": {"logging_steps": 1}}], peft=None)
+                             "training": {"logging_steps": 1}}], peft=None,
+                           data={"train": [{"name": str(work["plain"])}],
+                                 "eval": [{"name": str(work["plain"]), "fraction": 0.25}]},
+                           training={"eval_steps": 4})
     llm.train(H.write_recipe(tmp_path / "full.yaml", recipe))
+    done = json.loads((out / "stages" / "1-po" / "DONE").read_text())
+    assert done["eval"]["eval_rewards/accuracies"] >= 0.5 and "eval_loss" in done["eval"]
+    assert any("eval_loss" in m and m["stage"] == "po" for m in metrics(out))
     assert (out / "DONE").exists() and (out / "model" / "config.json").is_file() and not (out / "adapter").exists()
     assert json.loads((out / "run.json").read_text())["weights"] == "model"
     po = stage_logs(out, "po")
