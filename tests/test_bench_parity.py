@@ -247,3 +247,41 @@ def test_ant_converged_solver_agrees_exactly():
     print(f"ant, converged solver, float64: {res}")
     assert res["dtype"] == "float64"
     assert res["qpos"] < 1e-7 and res["reward"] < 1e-6 and res["done_equal"]
+
+
+def _shipped_experts():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "bench_mujoco" / "experts"
+    return sorted(p for p in root.glob("*/policy.safetensors")) if root.is_dir() else []
+
+
+@pytest.mark.parametrize("path", _shipped_experts() or [None], ids=lambda p: p.parent.name if p else "none")
+def test_shipped_expert_returns_agree_across_engines(path):
+    """A shipped expert's mean return on its own task agrees across engines within standard errors:
+    16 full episodes of the deterministic policy from the same start states on both engines."""
+    if path is None:
+        pytest.skip("no expert checkpoint shipped in bench_mujoco/experts/")
+    import jax
+
+    from bench_mujoco import policy as pol
+    from bench_mujoco.evaluate import jax_policy
+    from bench_mujoco.mjx_env import make_env, rollout
+    from bench_mujoco.native import NativeEngine, run_episodes
+
+    params, config, man = pol.load_checkpoint(path.parent)
+    task = man["task"]["name"]
+    n = 16
+    q0, qd0 = starts(task, n, seed=7)
+    with NativeEngine(task) as eng:
+        nat = run_episodes(eng, pol.NumpyPolicy(params, config, deterministic=True), n,
+                           np.random.default_rng(0), start=(q0, qd0))
+    m = rollout(make_env(task), jax_policy(params, config, deterministic=True), jax.random.PRNGKey(0), n,
+                start=(q0.astype(np.float32), qd0.astype(np.float32)))
+    d = m["return"] - nat["return"]
+    se_paired = d.std(ddof=1) / np.sqrt(n)
+    se = np.sqrt(m["return"].var(ddof=1) / n + nat["return"].var(ddof=1) / n)
+    print(f"{path.parent.name} on {task}: mjx {m['return'].mean():.1f} +- {m['return'].std(ddof=1) / 4:.1f}, "
+          f"native {nat['return'].mean():.1f} +- {nat['return'].std(ddof=1) / 4:.1f}; paired diff "
+          f"{d.mean():.1f} +- {se_paired:.1f}")
+    assert abs(m["return"].mean() - nat["return"].mean()) < 3 * se + 1e-6

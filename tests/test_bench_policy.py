@@ -25,6 +25,7 @@ def _brax_networks(obs_size=27, action_size=8, seed=0):
     return nets, params
 
 
+@pytest.mark.slow
 def test_numpy_policy_matches_brax_network():
     import jax
     import jax.numpy as jnp
