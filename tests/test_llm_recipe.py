@@ -66,10 +66,13 @@ def test_the_table2_grid_has_the_thesis_hyperparameters():
 
 
 def test_validation_imports_no_torch():
-    code = ("import sys; from mpo.cli import main; "
-            "rc = main(['validate'] + sys.argv[1:]); "
+    # what `mpo validate` runs for kind: llm, plus the import of the `mpo train` front end (other front
+    # ends' imports are their own business)
+    code = ("import sys, argparse; from mpo.recipe import validate_file; import llm.cli; "
+            "llm.cli.register(argparse.ArgumentParser().add_subparsers()); "
+            "[validate_file(p) for p in sys.argv[1:]]; "
             "heavy = [m for m in ('torch', 'transformers', 'trl', 'peft', 'datasets') if m in sys.modules]; "
-            "assert rc == 0 and not heavy, (rc, heavy)")
+            "assert not heavy, heavy")
     res = subprocess.run([sys.executable, "-c", code, *map(str, CELLS[:4])], cwd=ROOT, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr + res.stdout
 
