@@ -11,6 +11,10 @@ Notation: Dw = lw - rw, Dl = ll - rl; |w|, |l| the lengths.
 Options shared by several objectives:
 * ``length_normalize`` (objectives written with summed log-likelihoods): divide every
   log-likelihood (and reference log-likelihood) by its length before the formula; needs lengths.
+* ``sft_normalize`` (objectives with an SFT term: sft, cpo, orpo, mpo_1s, ta_mpo): what log-likelihood the
+  SFT term sees: ``same`` as the rest of the formula (default), ``sum``, ``mean`` (per token of the
+  pair) or ``batch_tokens`` (-lw_i B / sum_j |w_j|, whose batch mean is the token-mean NLL that SFT and
+  TRL's CPO trainers minimise; it couples the pairs of a batch through the token count).
 * ``squash_density`` (objectives with probability-domain maps, e.g. ORPO's odds): evaluate those
   maps at p = d / (1 + d), d = e^l, instead of at min(pi, e^LOGP_MAX); see ``mpo.mirror_maps``.
 """
@@ -57,6 +61,12 @@ def _nonneg(default, doc):
 
 
 LENGTH_NORMALIZE = Param(False, "bool", "divide log-likelihoods by their lengths first (needs lengths)")
+SFT_NORMALIZE = Param(
+    "same", "choice",
+    "log-likelihood of the SFT term: 'same' as the rest, 'sum', 'mean' (per token of the pair), "
+    "'batch_tokens' (-lw B / sum of |w| over the batch: its batch mean is the token-mean NLL of SFT/CPO trainers)",
+    ("same", "sum", "mean", "batch_tokens"),
+)
 SQUASH = Param(False, "bool", "probability-domain maps see d/(1+d), d = e^l, not min(pi, 1 - 1e-6) (continuous actions)")
 
 
@@ -70,6 +80,7 @@ class Spec:
     needs_reference: bool = False
     needs_lengths: bool = False
     needs_progress: bool = False
+    two_step: bool = False  # trained after an SFT stage in the thesis (section 4.2): DPO, IPO, SimPO, R-DPO, ...
     doc: str = ""
 
 
@@ -78,8 +89,21 @@ class Spec:
 # ------------------------------------------------------------------------------------------------
 
 
+def _sft_logp(xp, v, p):
+    """The log-likelihood the SFT term sees (``sft_normalize``)."""
+    mode = p.get("sft_normalize", "same")
+    if mode == "same":
+        return v.lw
+    if mode == "sum":
+        return v.lw_sum
+    if mode == "mean":
+        return v.lw_sum / v.nw
+    return v.lw_sum * (v.nw.shape[0] / xp.sum(v.nw))  # batch_tokens
+
+
 def _sft(xp, v, p):
-    return {"loss": -v.lw, "sft": -v.lw}
+    sft = -_sft_logp(xp, v, p)
+    return {"loss": sft, "sft": sft}
 
 
 def _dpo(xp, v, p):
@@ -93,14 +117,14 @@ def _ipo(xp, v, p):
 
 
 def _cpo(xp, v, p):
-    sft, po = -v.lw, -logsigmoid(xp, p["beta"] * (v.lw - v.ll))
+    sft, po = -_sft_logp(xp, v, p), -logsigmoid(xp, p["beta"] * (v.lw - v.ll))
     return {"loss": p["alpha"] * sft + po, "sft": sft, "po": po}
 
 
 def _orpo(xp, v, p):
     sq = p["squash_density"]
     ratio = logit_from_logp(xp, v.lw, sq) - logit_from_logp(xp, v.ll, sq)
-    sft, po = -v.lw, -logsigmoid(xp, ratio)
+    sft, po = -_sft_logp(xp, v, p), -logsigmoid(xp, ratio)
     return {"loss": sft + p["lam"] * po, "sft": sft, "po": po, "log_odds_ratio": ratio}
 
 
@@ -158,7 +182,7 @@ def _mpo_2s(xp, v, p):
 
 def _mpo_1s(xp, v, p):
     u, sq = p["phi_inv"], p["squash_density"]
-    sft = -p["psi"](xp, v.lw, sq)
+    sft = -p["psi"](xp, _sft_logp(xp, v, p), sq)
     po = -p["g"](xp, u(xp, v.lw, sq) - u(xp, v.ll, sq))
     return {"loss": sft + p["lam"] * po, "sft": sft, "po": po}
 
@@ -166,7 +190,7 @@ def _mpo_1s(xp, v, p):
 def _ta_mpo(xp, v, p):
     u, sq = p["phi_inv"], p["squash_density"]
     alpha = schedule_value(xp, p["schedule"], v.t)
-    sft = -p["psi"](xp, v.lw, sq)
+    sft = -p["psi"](xp, _sft_logp(xp, v, p), sq)
     po = -p["g"](xp, p["beta"] * (u(xp, v.lw, sq) - u(xp, v.ll, sq)) - p["gamma"])
     return {"loss": (1.0 - alpha) * sft + alpha * po, "sft": sft, "po": po, "alpha": alpha + 0.0 * sft}
 
@@ -180,26 +204,28 @@ _MPO_DOC = (
 SPECS: dict[str, Spec] = {
     s.name: s
     for s in [
-        Spec("sft", "-lw", "supervised fine-tuning on the chosen", _sft, {"length_normalize": LENGTH_NORMALIZE}),
+        Spec("sft", "-lw", "supervised fine-tuning on the chosen", _sft,
+             {"length_normalize": LENGTH_NORMALIZE, "sft_normalize": SFT_NORMALIZE}),
         Spec("dpo", "-log sigmoid(beta (Dw - Dl))", "Rafailov et al. 2023", _dpo,
-             {"beta": _pos(0.1, "inverse temperature"), "length_normalize": LENGTH_NORMALIZE}, needs_reference=True),
+             {"beta": _pos(0.1, "inverse temperature"), "length_normalize": LENGTH_NORMALIZE}, needs_reference=True,
+             two_step=True),
         Spec("ipo", "(Dw - Dl - 1/(2 tau))^2", "Azar et al. 2024", _ipo,
              {"tau": _pos(0.1, "regularisation; the target margin is 1/(2 tau)"), "length_normalize": LENGTH_NORMALIZE},
-             needs_reference=True),
+             needs_reference=True, two_step=True),
         Spec("cpo", "-(alpha lw + log sigmoid(beta (lw - ll)))", "Xu et al. 2024", _cpo,
              {"beta": _pos(0.1, "inverse temperature"), "alpha": _nonneg(1.0, "weight of the SFT term"),
-              "length_normalize": LENGTH_NORMALIZE}),
+              "length_normalize": LENGTH_NORMALIZE, "sft_normalize": SFT_NORMALIZE}),
         Spec("orpo", "-(lw + lam log sigmoid(logodds(lw) - logodds(ll))), logodds(x) = x - log(1 - e^x)",
              "Hong et al. 2024", _orpo,
              {"lam": _nonneg(0.1, "weight of the odds-ratio term"), "length_normalize": LENGTH_NORMALIZE,
-              "squash_density": SQUASH}),
+              "sft_normalize": SFT_NORMALIZE, "squash_density": SQUASH}),
         Spec("rdpo", "-log sigmoid(beta Dw - beta Dl + alpha |w| - alpha |l|)", "Park et al. 2024", _rdpo,
              {"beta": _pos(0.1, "inverse temperature"),
               "alpha": _real(-0.01, "length term, sign as in the thesis: alpha < 0 penalises a longer chosen")},
-             needs_reference=True, needs_lengths=True),
+             needs_reference=True, needs_lengths=True, two_step=True),
         Spec("simpo", "-log sigmoid(beta lw/|w| - beta ll/|l| - gamma)", "Meng et al. 2024", _simpo,
              {"beta": _pos(2.0, "inverse temperature"), "gamma": _real(1.0, "target reward margin")},
-             needs_lengths=True),
+             needs_lengths=True, two_step=True),
         Spec("rrhf", "-(lam lw - max(0, -lw/|w| + ll/|l|))", "Yuan et al. 2023", _rrhf,
              {"lam": _nonneg(1.0, "weight of the SFT term")}, needs_lengths=True),
         Spec("slic", "-(lam lw - max(0, delta - lw + ll))", "SLiC-HF, Zhao et al. 2023", _slic,
@@ -213,7 +239,7 @@ SPECS: dict[str, Spec] = {
               "lambda_u": _nonneg(1.0, "weight of the rejected (undesirable)"),
               "reference_point": Param("batch", "choice", "z0: 'batch' KL estimate or 'zero'", ("batch", "zero")),
               "length_normalize": LENGTH_NORMALIZE},
-             needs_reference=True,
+             needs_reference=True, two_step=True,
              doc="Paired form: the chosen of each pair is KTO's desirable example and the rejected its "
                  "undesirable one, each with its own value term. KTO's reference point z0 is its micro-batch "
                  "KL estimate; a paired dataset has no mismatched completions, so z0 is the mean log-ratio "
@@ -225,7 +251,7 @@ SPECS: dict[str, Spec] = {
              {"beta": _pos(0.1, "inverse temperature"),
               "divergence": Param("js", "choice", "f-divergence: 'js' or 'reverse_kl' (= DPO)", ("js", "reverse_kl")),
               "length_normalize": LENGTH_NORMALIZE},
-             needs_reference=True,
+             needs_reference=True, two_step=True,
              doc="f-DPO is pairwise by construction; with the Jensen-Shannon divergence f'(e^D) = log 2 + "
                  "logsigmoid(D), computed in log space."),
         Spec("mpo_2s", "-g(beta (u(lw) - u(rw) - u(ll) + u(rl))), u = phi_inv in log space (eq. 10)",
@@ -233,11 +259,11 @@ SPECS: dict[str, Spec] = {
              {"beta": _pos(0.1, "inverse temperature"), "g": Param("logsigmoid", "link", "increasing link"),
               "phi_inv": Param("log", "map", "inverse omega-potential"), "length_normalize": LENGTH_NORMALIZE,
               "squash_density": SQUASH},
-             needs_reference=True, doc=_MPO_DOC),
+             needs_reference=True, two_step=True, doc=_MPO_DOC),
         Spec("mpo_1s", "-(psi(lw) + lam g(u(lw) - u(ll))) (eq. 11)", "one-step MPO", _mpo_1s,
              {"lam": _nonneg(0.1, "weight of the preference term"), "psi": Param("log", "map", "SFT potential"),
               "g": Param("logsigmoid", "link", "increasing link"), "phi_inv": Param("logit", "map", "inverse omega-potential"),
-              "length_normalize": LENGTH_NORMALIZE, "squash_density": SQUASH},
+              "length_normalize": LENGTH_NORMALIZE, "sft_normalize": SFT_NORMALIZE, "squash_density": SQUASH},
              doc=_MPO_DOC),
         Spec("ta_mpo", "-((1 - a(t)) psi(lw) + a(t) g(beta (u(lw) - u(ll)) - gamma)) (eqs. 12-13)",
              "temporally-aware MPO", _ta_mpo,
@@ -246,7 +272,7 @@ SPECS: dict[str, Spec] = {
                                 tuple(SCHEDULES)),
               "psi": Param("log", "map", "SFT potential"), "g": Param("logsigmoid", "link", "increasing link"),
               "phi_inv": Param("log", "map", "inverse omega-potential"), "length_normalize": LENGTH_NORMALIZE,
-              "squash_density": SQUASH},
+              "sft_normalize": SFT_NORMALIZE, "squash_density": SQUASH},
              needs_progress=True,
              doc="With the defaults this is equation 13: -((1 - a(t)) lw + a(t) log sigmoid(beta (lw - ll) - gamma)), "
                  "t = batch.progress. " + _MPO_DOC),
@@ -344,7 +370,14 @@ class Objective:
 
     @property
     def needs_lengths(self) -> bool:
-        return self.spec.needs_lengths or bool(self.params.get("length_normalize", False))
+        return (self.spec.needs_lengths or bool(self.params.get("length_normalize", False))
+                or self.params.get("sft_normalize") in ("mean", "batch_tokens"))
+
+    @property
+    def two_step(self) -> bool:
+        """Trained after an SFT stage (the thesis's protocol for DPO, IPO, SimPO, R-DPO; every objective
+        with a reference, whose reference is then the SFT model)."""
+        return self.spec.two_step
 
     @property
     def needs_progress(self) -> bool:
@@ -368,7 +401,7 @@ class Objective:
         xp = namespace(lw, ll)
         if tuple(lw.shape) != tuple(ll.shape):
             raise InputError(f"logp_chosen has shape {tuple(lw.shape)} but logp_rejected {tuple(ll.shape)}")
-        v = SimpleNamespace(lw=lw, ll=ll, rw=None, rl=None, nw=None, nl=None, t=None)
+        v = SimpleNamespace(lw=lw, ll=ll, lw_sum=lw, rw=None, rl=None, nw=None, nl=None, t=None)
         if self.needs_reference:
             if batch.ref_logp_chosen is None or batch.ref_logp_rejected is None:
                 raise InputError(
@@ -378,7 +411,8 @@ class Objective:
             v.rw, v.rl = as_float(xp, batch.ref_logp_chosen, lw), as_float(xp, batch.ref_logp_rejected, lw)
         if self.needs_lengths:
             if batch.len_chosen is None or batch.len_rejected is None:
-                why = "length_normalize=True" if not self.spec.needs_lengths else "its formula"
+                why = ("its formula" if self.spec.needs_lengths else "length_normalize=True"
+                       if self.params.get("length_normalize") else f"sft_normalize={self.params['sft_normalize']!r}")
                 raise InputError(
                     f"objective {self.name!r} needs lengths ({why}): pass len_chosen and len_rejected "
                     "(tokens or steps) to PairBatch"

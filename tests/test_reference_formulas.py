@@ -495,6 +495,7 @@ def test_documented_defaults(name, cli_objectives):
     doc = dict(cli_objectives[name]["hyperparameters"])
     assert doc.pop("length_normalize", False) is False
     assert doc.pop("squash_density", False) is False
+    assert doc.pop("sft_normalize", "same") == "same"
     assert doc == SPEC_DEFAULTS[name], (doc, SPEC_DEFAULTS[name])
     rng = case_rng("defaults-" + name)
     X = draw_inputs(rng, FULL)

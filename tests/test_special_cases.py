@@ -93,3 +93,33 @@ def test_learned_objectives_start_at_named_ones():
     ]
     for learned, named in pairs:
         np.testing.assert_allclose(learned(batch), named(batch), rtol=1e-6, atol=1e-6)
+
+
+@pytest.mark.parametrize("name,hp", [("sft", {}), ("cpo", {"beta": 0.3, "alpha": 0.7}), ("orpo", {"lam": 0.4}),
+                                     ("mpo_1s", {"lam": 0.4}), ("ta_mpo", {"beta": 0.3})])
+def test_sft_normalize(name, hp):
+    batch = random_batch(seed=9)
+    lw, nw = batch.logp_chosen, batch.len_chosen
+    base = mpo.objective(name, **hp).terms(batch)
+
+    def sft(**kw):
+        return mpo.objective(name, **hp, **kw).terms(batch)
+
+    np.testing.assert_allclose(sft(sft_normalize="sum")["sft"], base["sft"], rtol=1e-14)
+    np.testing.assert_allclose(sft(sft_normalize="mean")["sft"], -lw / nw, rtol=1e-14)
+    # batch_tokens: its batch mean is the token-mean NLL over all chosen tokens of the batch
+    np.testing.assert_allclose(np.mean(sft(sft_normalize="batch_tokens")["sft"]), -lw.sum() / nw.sum(), rtol=1e-14)
+    # with length_normalize the rest of the formula is per token, while "sum" keeps the SFT term summed
+    both = sft(length_normalize=True, sft_normalize="sum")
+    np.testing.assert_allclose(both["sft"], -lw, rtol=1e-14)
+    if "po" in base:
+        np.testing.assert_allclose(both["po"], sft(length_normalize=True)["po"], rtol=1e-14)
+    # the preference term does not change with sft_normalize
+    if "po" in base:
+        np.testing.assert_allclose(sft(sft_normalize="mean")["po"], base["po"], rtol=1e-14)
+
+
+def test_two_step_objectives():
+    two = {n for n in mpo.list_objectives() if mpo.objective(n).two_step}
+    assert two == {"dpo", "ipo", "rdpo", "simpo", "kto", "fdpo", "mpo_2s"}
+    assert all(mpo.objective(n).two_step for n in mpo.list_objectives() if mpo.objective(n).needs_reference)
