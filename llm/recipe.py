@@ -26,12 +26,6 @@ import mpo
 from mpo.errors import ConfigError, FileFormatError, MPOError, nearest
 from mpo.recipe import apply_overrides, build, read_yaml, to_dict
 
-# Objectives trained as the second step of "SFT, then preference optimisation" (MPO chapter,
-# section 5: DPO and SimPO get 3 epochs of SFT first). Every objective that needs a reference is
-# two-step (its reference should be the SFT model); SimPO has no reference and no SFT term, so it
-# is two-step too.
-TWO_STEP_REFERENCE_FREE = frozenset({"simpo"})
-
 # Chat templates by name, for base models whose tokenizer has none. Written for this project.
 CHAT_TEMPLATES = {
     # The zephyr layout the alignment-handbook uses for base models, with the BOS token first
@@ -343,8 +337,9 @@ def _stage_training(r: LLMRecipe, i: int, source: str) -> TrainingSpec:
 
 
 def is_two_step(obj: "mpo.Objective") -> bool:
-    """Trained after an SFT stage: it needs a reference (the SFT model), or it is SimPO."""
-    return obj.needs_reference or obj.name in TWO_STEP_REFERENCE_FREE
+    """Trained after an SFT stage (``Objective.two_step``: every objective with a reference, whose
+    reference should be the SFT model, and SimPO, as in the thesis's sections 4.2 and 5)."""
+    return obj.two_step
 
 
 def _check_chat_template(t: str | None, source: str):

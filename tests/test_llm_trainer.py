@@ -178,13 +178,15 @@ def to_pair_format(inputs):
             "rejected_input_ids": ids[b:], "rejected_attention_mask": att[b:], "rejected_labels": labels[b:]}
 
 
-def equal_length_batch(vocab: int, n_chosen: int = 6, rejected=(3, 5, 6, 7), prompt_len: int = 1, seed: int = 0):
-    """Chosen completions all of length n_chosen, a prompt of prompt_len tokens, right padding."""
+def equal_length_batch(vocab: int, n_chosen=6, rejected=(3, 5, 6, 7), prompt_len: int = 1, seed: int = 0):
+    """Chosen completions all of length n_chosen (or of the lengths in a tuple), a prompt of prompt_len
+    tokens, right padding."""
     g = torch.Generator().manual_seed(seed)
     rows = []
-    for i, nr in enumerate(rejected):
+    chosen = n_chosen if isinstance(n_chosen, tuple) else (n_chosen,) * len(rejected)
+    for nc, nr in zip(chosen, rejected):
         prompt = torch.randint(7, vocab, (prompt_len,), generator=g).tolist()
-        rows.append((prompt, torch.randint(7, vocab, (n_chosen,), generator=g).tolist(),
+        rows.append((prompt, torch.randint(7, vocab, (nc,), generator=g).tolist(),
                      torch.randint(7, vocab, (nr,), generator=g).tolist()))
     seqs = [p + c for p, c, _ in rows] + [p + r for p, _, r in rows]
     masks = [[0] * len(p) + [1] * len(c) for p, c, _ in rows] + [[0] * len(p) + [1] * len(r) for p, _, r in rows]
@@ -245,6 +247,16 @@ def test_cpo_whole_loss_matches_trl_on_equal_chosen_lengths(base, tok, plain_row
     lb, _ = loss_and_grads(b, batch)
     la, _ = loss_and_grads(a, batch, trl_loss(a))
     assert lb.item() > la.item() + 1.0
+
+
+def test_cpo_whole_loss_matches_trl_on_any_batch_with_batch_token_sft(base, tok, plain_rows):
+    """sft_normalize="batch_tokens" makes the SFT term TRL's token-mean NLL over the batch."""
+    cpo = experimental("cpo")
+    a, b = make_pair(base, tok, plain_rows, cpo.CPOTrainer, cfg(cpo.CPOConfig, loss_type="sigmoid", cpo_alpha=0.8, beta=0.3),
+                     mpo.objective("cpo", beta=0.3, alpha=0.8, sft_normalize="batch_tokens"))
+    batch = equal_length_batch(len(tok), n_chosen=(2, 5, 7, 4), rejected=(3, 6, 2, 5), prompt_len=3, seed=5)
+    assert len(set(batch["completion_mask"][:4].sum(1).tolist())) == 4  # chosen completions of different lengths
+    assert_same(*loss_and_grads(a, batch, trl_loss(a)), *loss_and_grads(b, batch))
 
 
 def test_orpo_odds_ratio_term_matches_trl_on_any_batch(base, tok, plain_rows):
