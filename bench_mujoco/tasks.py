@@ -155,12 +155,15 @@ class AntTask(Task):
       not return), and it has the same form and units as brax's own control cost, 0.5 * sum(a^2).
     * it is smooth, so PPO can learn the target agent from it.
 
-    Default weight 4.0 (per unit of squared action), chosen so that an Ant agent that drives the fourth
-    leg like the others loses most of its return: brax PPO Ant agents act near saturation
-    (E[a_i^2] around 0.5 to 0.8 under the tanh-squashed policy), so the cost is about 4 to 6.5 per step,
-    4000 to 6500 per 1000-step episode, against the thesis's 6000 (Ant) -> 1700 (TLA) drop of 4300.
-    It is a parameter (``tla`` task, ``leg_penalty``); docs/bench.md records the calibration against the
-    trained agents (``mpo bench experts`` measures each agent on both tasks).
+    Default weight 4.0 (per unit of squared action) is PROVISIONAL, not yet calibrated. It is 8 times
+    brax's own control-cost weight (0.5), so for every agent that drives the leg the penalty outweighs
+    what the leg's effort costs on Ant. Whether it produces the thesis's drop (original agent 6000 on
+    Ant -> 1700 on TLA, i.e. about 4.3 per step) depends on how hard a strong Ant agent drives leg 4:
+    the cost is 4 * E[a_0^2 + a_1^2] per step. Our first (weak, few-million-step) Ant agent drives it
+    gently (E[a_0^2 + a_1^2] ~ 0.1, so ~0.4 per step); docs/bench.md records the measurements, and
+    every expert's manifest reports its return on both ``ant`` and ``tla``, from which the weight is
+    to be calibrated once original and target agents of useful quality exist. It is a parameter:
+    ``get_task("tla", leg_penalty=...)``.
     """
 
     ctrl_cost_weight: float = 0.5
