@@ -90,7 +90,6 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
                  max_wall_s: float | None = None, task_overrides: dict | None = None,
                  eval_episodes: int = 100, eval_engines=("mujoco", "mjx"), label: str | None = None) -> dict:
     """Train a PPO agent on ``task`` into folder ``out``; returns the final manifest."""
-    import jax
     import numpy as np
     from brax.training.agents.ppo import train as ppo
     from tqdm import tqdm

@@ -20,7 +20,6 @@ Prints env steps per second and each as a ratio of raw. Goal (issue 3): policy /
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import sys
 import time

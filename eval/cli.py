@@ -231,7 +231,7 @@ def register(sub) -> None:
     s.add_argument("--length-controlled", choices=("auto", "require", "off"), default="auto",
                    help="auto: report it when valid, say why not otherwise; require: fail when not valid")
     s.add_argument("--official-set", metavar="FILE", default=None,
-                   help=f"a local copy of the official alpaca_eval_gpt4_baseline.json to check the instructions against")
+                   help="a local copy of the official alpaca_eval_gpt4_baseline.json to check the instructions against")
     s.add_argument("--lc-files", metavar="DIR", default=None, help="a folder holding df_gamed.csv (else Hub or HF cache)")
     s.add_argument("--label", action="append", metavar="KEY=VALUE",
                    help="objective=..., model=..., dataset=... stored in the summary for mpo eval report")

@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import mpo
-from mpo.errors import ConfigError, FileFormatError, MPOError, nearest
+from mpo.errors import ConfigError, MPOError, nearest
 from mpo.recipe import apply_overrides, build, read_yaml, to_dict
 
 # Chat templates by name, for base models whose tokenizer has none. Written for this project.
