@@ -1,6 +1,11 @@
 """``mpo bench ...``: the MuJoCo bench's commands. Light at import time (argparse only); jax, brax and
 mujoco load inside the commands, so ``mpo objectives`` stays fast.
 
+    mpo bench RECIPE [key.sub=value ...] [--dry-run]     (= mpo bench run RECIPE ...)
+        a comparison: datasets, offline training of every (setting, objective) cell, evaluation, table
+    mpo bench dataset RECIPE [key.sub=value ...]
+        only build (or find in the cache) the recipe's datasets and print their folders and statistics
+
     mpo bench experts --task ant --out DIR [--steps N] [--max-wall-minutes M] [--seed S] [--set key=value]
         train an expert with brax PPO (mjx engine); checkpoints + manifest with returns
     mpo bench evaluate CHECKPOINT [--episodes 100] [--engines mujoco mjx] [--tasks tla ant]
@@ -47,7 +52,8 @@ def cmd_experts(args) -> int:
     man = experts.train_expert(task.name, out, seed=args.seed, settings=settings,
                                max_wall_s=args.max_wall_minutes * 60 if args.max_wall_minutes else None,
                                task_overrides=_parse_sets(args.task_set), eval_episodes=args.episodes,
-                               eval_engines=tuple(args.engines), label=args.label)
+                               eval_engines=tuple(args.engines), label=args.label,
+                               init=args.init)
     print(f"wrote {out}/policy.safetensors and {out}/manifest.json ({man['status']}, {man['steps']} steps)")
     for t, by_engine in (man.get("returns") or {}).items():
         for e, by_mode in by_engine.items():
@@ -65,6 +71,49 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
+def cmd_run(args) -> int:
+    from .runner import load_recipe
+
+    recipe = load_recipe(args.recipe, args.overrides)  # validated before anything heavy loads
+    if args.dry_run:
+        from mpo.recipe import dump_yaml
+
+        from .recipe import resolved
+
+        print(dump_yaml(resolved(recipe, args.recipe)), end="")
+        return 0
+    from .runner import run
+
+    run_dir = run(recipe, source=args.recipe)
+    table = run_dir / "table.md"
+    if table.exists():
+        print(table.read_text())
+    print(f"run folder: {run_dir} (table.md, plot.png, results.json)")
+    return 0
+
+
+def cmd_dataset(args) -> int:
+    from . import dataset as ds
+    from .runner import load_recipe
+
+    r = load_recipe(args.recipe, args.overrides)
+    settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
+    from .tasks import get_task
+
+    task = get_task(r.task, **r.task_params)
+    for pool in dict.fromkeys(s.pool for s in settings):
+        folder = ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
+                               r.dataset.trajectory_length, r.seed, [s for s in settings if s.pool == pool],
+                               r.dataset.judge_temperature, nthread=r.nthread)
+        doc = json.loads((folder / "dataset.json").read_text())
+        print(f"{pool}: {folder}")
+        print(f"  returns: good {doc['returns']['good']}, bad {doc['returns']['bad']}")
+        for name, lab in doc["labels"].items():
+            print(f"  {name}: chosen has the higher return {lab['chosen_has_higher_return']:.3f}, "
+                  f"flipped {lab['flipped']:.3f}, pairs {lab['pairs']}")
+    return 0
+
+
 def cmd_tasks(args) -> int:
     from .tasks import TASKS
 
@@ -73,15 +122,32 @@ def cmd_tasks(args) -> int:
     return 0
 
 
+SUBCOMMANDS = ("run", "dataset", "experts", "evaluate", "tasks")
+
+
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="the MuJoCo diagnostic bench (TLA, Hopper): experts, evaluation")
+    p = sub.add_parser("bench", help="the MuJoCo diagnostic bench (TLA, Hopper): mpo bench RECIPE, experts, datasets",
+                       description="mpo bench RECIPE runs a comparison (the same as mpo bench run RECIPE).")
     bsub = p.add_subparsers(dest="bench_command", required=True)
+
+    for name, fn, text in (("run", cmd_run, "run a comparison from a recipe (kind: mujoco): datasets, training, "
+                                            "evaluation, table.md and plot.png"),
+                           ("dataset", cmd_dataset, "build (or reuse from the cache) a recipe's preference datasets")):
+        s = bsub.add_parser(name, help=text)
+        s.add_argument("recipe", help="a bench recipe YAML file (recipes/mujoco/...)")
+        s.add_argument("overrides", nargs="*", metavar="key.sub=value",
+                       help="recipe overrides, values read as YAML (training.agents=5, dataset.rows=64)")
+        if name == "run":
+            s.add_argument("--dry-run", action="store_true", help="validate and print the resolved recipe, run nothing")
+        s.set_defaults(fn=fn)
 
     s = bsub.add_parser("experts", help="train an expert with brax PPO (mjx engine) and write checkpoint + manifest")
     s.add_argument("--task", required=True, help="ant, tla or hopper")
     s.add_argument("--out", help="output folder (default runs/experts/<label or task>)")
     s.add_argument("--label", help="name of the agent in its manifest (e.g. original, target, expert, bad)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--init", metavar="CHECKPOINT", help="start from this checkpoint folder (policy, normaliser, "
+                   "value if present) instead of a random policy; e.g. the TLA target from the original agent")
     s.add_argument("--steps", type=float, help="total environment steps (default: the task's PPO setting)")
     s.add_argument("--max-wall-minutes", type=float, help="stop cleanly (after a checkpoint) once this is spent")
     s.add_argument("--episodes", type=int, default=100, help="evaluation episodes per task and engine (default 100)")

@@ -66,3 +66,52 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
     out = summarise(res["return"], res["length"], time.time() - t0)
     out.update(engine=engine, task=task.name, deterministic=deterministic, seed=seed)
     return out
+
+
+def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: int = 100, seed: int = 0,
+                    engine: str = "mujoco", deterministic: bool = False, episode_length: int | None = None,
+                    nthread: int | None = None, progress: bool = False) -> dict:
+    """Returns of many agents at once: ``params`` stacked (leading axis = agent), ``episodes`` each.
+
+    Every agent meets the same ``episodes`` start states (drawn from ``seed``), so differences
+    between agents are not differences of luck in the starts. Returns ``return`` and ``length``
+    arrays of shape (agents, episodes)."""
+    task = get_task(task)
+    n_agents = next(iter(params.values())).shape[0]
+    n = n_agents * episodes
+    if engine == "mujoco":
+        from .native import NativeEngine, run_episodes
+        from .policy import StackedPolicy
+
+        with NativeEngine(task, nthread=nthread) as eng:
+            start = eng.reset(np.random.default_rng([seed, 7]), episodes)
+            q = np.tile(start.qpos, (n_agents, 1))
+            qd = np.tile(start.qvel, (n_agents, 1))
+            pol = StackedPolicy(params, config, np.repeat(np.arange(n_agents), episodes), deterministic)
+            res = run_episodes(eng, pol, n, np.random.default_rng([seed, 8]), episode_length, start=(q, qd),
+                               progress=progress)
+    elif engine == "mjx":
+        import jax
+        import jax.numpy as jnp
+
+        from .mjx_env import make_env, rollout
+
+        env = make_env(task)
+        p = {k: jnp.asarray(v) for k, v in params.items()}
+        states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(seed), episodes))
+        q0, qd0 = states.pipeline_state.q, states.pipeline_state.qd
+        start = (jnp.tile(q0, (n_agents, 1)), jnp.tile(qd0, (n_agents, 1)))
+
+        def policy(obs, key):
+            o = obs.reshape(n_agents, episodes, -1)
+            noise = None if deterministic else jax.random.normal(key, (n_agents, episodes, config.action_size))
+            a = jax.vmap(lambda pa, oa, na: act(jnp, pa, oa, config, na)[0], in_axes=(0, 0, None if noise is None else 0))(p, o, noise)
+            return a.reshape(n, config.action_size)
+
+        res = rollout(env, policy, jax.random.PRNGKey(seed + 1), n, episode_length, start=start)
+    else:
+        from mpo.errors import ConfigError, nearest
+
+        raise ConfigError(f"unknown engine {engine!r}: choose mujoco or mjx.{nearest(engine, ['mujoco', 'mjx'])}")
+    return {"return": np.asarray(res["return"]).reshape(n_agents, episodes),
+            "length": np.asarray(res["length"]).reshape(n_agents, episodes)}

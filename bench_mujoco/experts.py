@@ -88,8 +88,14 @@ def hardware() -> dict:
 
 def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = None,
                  max_wall_s: float | None = None, task_overrides: dict | None = None,
-                 eval_episodes: int = 100, eval_engines=("mujoco", "mjx"), label: str | None = None) -> dict:
-    """Train a PPO agent on ``task`` into folder ``out``; returns the final manifest."""
+                 eval_episodes: int = 100, eval_engines=("mujoco", "mjx"), label: str | None = None,
+                 init=None) -> dict:
+    """Train a PPO agent on ``task`` into folder ``out``; returns the final manifest.
+
+    ``init``: a checkpoint folder to start from (policy, normaliser and, when the folder has
+    ``value.safetensors``, the value network) instead of brax's random initialisation. The TLA target
+    agent is trained this way from the original agent: the same starting point the thesis's TLA
+    agents adapt from."""
     import numpy as np
     from brax.training.agents.ppo import train as ppo
     from tqdm import tqdm
@@ -108,11 +114,24 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
     env = mjx_env.make_env(task_obj)
     config = pol.PolicyConfig(obs_size=task_obj.obs_size, action_size=task_obj.action_size,
                               normalize_observations=settings.normalize_observations)
+    restore = None
+    init_info = None
+    if init is not None:
+        ip, iconfig, iman = pol.load_checkpoint(init)
+        if (iconfig.obs_size, iconfig.action_size) != (config.obs_size, config.action_size):
+            raise ConfigError(f"--init {init}: its policy is for obs {iconfig.obs_size} / action "
+                              f"{iconfig.action_size}, task {task_obj.name} needs {config.obs_size} / {config.action_size}")
+        ivalue = pol.load_value(init)
+        restore = pol.to_brax(ip, iconfig, ivalue, count=int(iman.get("steps") or 0))
+        if restore[2] is None:
+            restore = (restore[0], restore[1])
+        init_info = {"folder": str(init), "label": iman.get("label"), "steps": iman.get("steps"),
+                     "task": (iman.get("task") or {}).get("name"), "value_restored": ivalue is not None}
     t0 = time.time()
     base = {
         "kind": "bench-expert", "label": label or task_obj.name, "task": task_obj.to_dict(), "seed": seed,
         "trainer": "brax.training.agents.ppo.train", "engine": "mjx", "ppo": dataclasses.asdict(settings),
-        "hardware": hardware(), "max_wall_s": max_wall_s,
+        "hardware": hardware(), "max_wall_s": max_wall_s, "init": init_info,
     }
     curve: list[dict] = []
     state: dict[str, Any] = {"steps": 0, "checkpoints": 0}
@@ -155,6 +174,8 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
 
     status = "finished"
     kw = settings.brax_kwargs()
+    if restore is not None:
+        kw.update(restore_params=restore, restore_value_fn=len(restore) > 2)
     try:
         ppo.train(environment=env, seed=seed, progress_fn=progress_fn, policy_params_fn=policy_params_fn,
                   run_evals=False, log_training_metrics=True,

@@ -160,6 +160,9 @@ def run_episodes(engine: NativeEngine, policy: Callable, n: int, rng: np.random.
                  progress: bool = False) -> dict:
     """Run n episodes of ``policy(obs, rng) -> (action, raw_action)`` to termination or the horizon.
 
+    A policy with ``indexed = True`` is called as ``policy(obs, rng, env_index)`` with the indices
+    (into 0..n-1) of the environments still running (``StackedPolicy``: one agent per environment).
+
     Finished episodes leave the batch, so later calls step only the live ones. ``start``: optional
     (qpos, qvel) arrays. Returns ``return`` (n,), ``length`` (n,), ``reward`` (T, n) (zero after the
     end); with ``record`` also ``obs`` (T+1, n, obs), ``action`` and ``raw_action`` (T, n, act), and
@@ -183,8 +186,9 @@ def run_episodes(engine: NativeEngine, policy: Callable, n: int, rng: np.random.
         from tqdm import tqdm
 
         bar = tqdm(total=T, unit="step", desc=f"{engine.task.name} x{n}", mininterval=5)
+    indexed = getattr(policy, "indexed", False)  # a policy of many agents needs to know which env is which
     for t in range(T):
-        a, raw = policy(obs, rng)
+        a, raw = policy(obs, rng, live) if indexed else policy(obs, rng)
         s, obs, terms = engine.step(s, a)
         rewards[t, live] = terms["reward"]
         length[live] += 1

@@ -131,6 +131,35 @@ class NumpyPolicy:
         return act(np, self.params, obs, self.config, noise)
 
 
+class StackedPolicy:
+    """Many agents in one batch of environments, in numpy: environment ``i`` is run by agent
+    ``agent_of[i]``. ``params`` are stacked (leading axis = agent). Called by ``run_episodes`` with
+    the indices of the live environments; each agent's rows go through its own network."""
+
+    indexed = True
+
+    def __init__(self, params: Mapping[str, np.ndarray], config: PolicyConfig, agent_of: np.ndarray,
+                 deterministic: bool = False):
+        n_agents = next(iter(params.values())).shape[0]
+        self.agents = [{k: np.asarray(v[a], dtype=np.float64) for k, v in params.items()} for a in range(n_agents)]
+        self.config = config
+        self.agent_of = np.asarray(agent_of)
+        self.deterministic = deterministic
+
+    def __call__(self, obs: np.ndarray, rng: np.random.Generator | None, env_index: np.ndarray):
+        noise = None
+        if not self.deterministic:
+            noise = rng.standard_normal((obs.shape[0], self.config.action_size))
+        action = np.empty((obs.shape[0], self.config.action_size))
+        raw = np.empty_like(action)
+        who = self.agent_of[env_index]
+        for a in np.unique(who):
+            rows = np.nonzero(who == a)[0]
+            action[rows], raw[rows] = act(np, self.agents[a], obs[rows], self.config,
+                                          None if noise is None else noise[rows])
+        return action, raw
+
+
 def init_params(config: PolicyConfig, seed: int = 0) -> dict[str, np.ndarray]:
     """Random parameters (lecun-uniform kernels, zero biases, identity normaliser), as brax initialises."""
     rng = np.random.default_rng(seed)
@@ -243,13 +272,24 @@ def load_value(folder) -> dict[str, np.ndarray] | None:
     return load_file(str(file)) if file.is_file() else None
 
 
-def to_brax(params: Mapping[str, np.ndarray], config: PolicyConfig, value: Mapping[str, np.ndarray] | None = None):
-    """Our tensors -> brax PPO's ``(normalizer, policy, value)`` (value None when absent), as jax arrays."""
+def to_brax(params: Mapping[str, np.ndarray], config: PolicyConfig, value: Mapping[str, np.ndarray] | None = None,
+             count: int = 0):
+    """Our tensors -> brax PPO's ``(normalizer, policy, value)`` (value None when absent), as jax arrays.
+
+    ``count``: how many observations the normaliser statistics stand for. brax keeps updating them
+    while it trains; a warm start passes the steps the checkpoint was trained for, so that the first
+    new batches refine the statistics instead of replacing them."""
     import jax.numpy as jnp
+    from brax.training import types
     from brax.training.acme import running_statistics, specs
 
     norm = running_statistics.init_state(specs.Array((config.obs_size,), jnp.dtype("float32")))
-    norm = norm.replace(mean=jnp.asarray(params["normalizer/mean"]), std=jnp.asarray(params["normalizer/std"]))
+    mean, std = jnp.asarray(params["normalizer/mean"]), jnp.asarray(params["normalizer/std"])
+    norm = norm.replace(mean=mean, std=std)
+    if count:
+        count = min(int(count), 2**32 - 1)
+        norm = norm.replace(count=types.UInt64(hi=jnp.uint32(0), lo=jnp.uint32(count)),
+                            summed_variance=std * std * count)
     pol = {"params": {f"hidden_{i}": {"kernel": jnp.asarray(params[f"policy/hidden_{i}/kernel"]),
                                       "bias": jnp.asarray(params[f"policy/hidden_{i}/bias"])}
                       for i in range(len(config.hidden) + 1)}}

@@ -155,15 +155,11 @@ class AntTask(Task):
       not return), and it has the same form and units as brax's own control cost, 0.5 * sum(a^2).
     * it is smooth, so PPO can learn the target agent from it.
 
-    Default weight 4.0 (per unit of squared action) is PROVISIONAL, not yet calibrated. It is 8 times
-    brax's own control-cost weight (0.5), so for every agent that drives the leg the penalty outweighs
-    what the leg's effort costs on Ant. Whether it produces the thesis's drop (original agent 6000 on
-    Ant -> 1700 on TLA, i.e. about 4.3 per step) depends on how hard a strong Ant agent drives leg 4:
-    the cost is 4 * E[a_0^2 + a_1^2] per step. Our first (weak, few-million-step) Ant agent drives it
-    gently (E[a_0^2 + a_1^2] ~ 0.1, so ~0.4 per step); docs/bench.md records the measurements, and
-    every expert's manifest reports its return on both ``ant`` and ``tla``, from which the weight is
-    to be calibrated once original and target agents of useful quality exist. It is a parameter:
-    ``get_task("tla", leg_penalty=...)``.
+    Default weight 16.0 (per unit of squared action), calibrated on the shipped original agent
+    (``experts/ant_original``): the penalty leaves the dynamics alone, so an agent's TLA return is
+    its Ant return minus ``leg_penalty * S`` with S the episode's sum of a_0^2 + a_1^2 (about 119 for
+    that agent). 16 gives that agent the thesis's relative drop, 1 - 1700/6000 = 72%. docs/bench.md
+    has the measurements. It is a parameter: ``get_task("tla", leg_penalty=...)``.
     """
 
     ctrl_cost_weight: float = 0.5
@@ -231,7 +227,7 @@ class HopperTask(Task):
         return {"reward": reward, "done": done, "forward": forward, "ctrl_cost": ctrl}
 
 
-TLA_LEG_PENALTY = 4.0
+TLA_LEG_PENALTY = 16.0
 
 TASKS: dict[str, Task] = {
     "ant": AntTask(name="ant", asset="ant.xml", frame_skip=5, obs_size=27, action_size=8,

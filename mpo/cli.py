@@ -4,6 +4,7 @@
     mpo plot-objective OBJ [key=value ...] [--out]  gradient landscape of a named or saved objective
     mpo demo [--out DIR]                            the quick-start job (see README)
     mpo validate RECIPE...                          check recipes of any kind without running them
+    mpo bench RECIPE [key=value ...]                a MuJoCo bench comparison (``mpo bench run``)
 """
 
 from __future__ import annotations
@@ -199,7 +200,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _bench_shorthand(argv: list[str]) -> list[str]:
+    """``mpo bench RECIPE ...`` is ``mpo bench run RECIPE ...`` (the contract's short form)."""
+    argv = list(argv)
+    i = next((k for k, a in enumerate(argv) if not a.startswith("-")), None)
+    if i is not None and argv[i] == "bench" and i + 1 < len(argv):
+        nxt = argv[i + 1]
+        try:
+            from bench_mujoco.cli import SUBCOMMANDS
+        except ImportError:
+            return argv
+        if not nxt.startswith("-") and nxt not in SUBCOMMANDS:
+            argv.insert(i + 1, "run")
+    return argv
+
+
 def main(argv=None) -> int:
+    argv = _bench_shorthand(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     for name in ("mpo", "bench_mujoco", "llm", "eval"):  # our own loggers; libraries stay at WARNING

@@ -130,7 +130,7 @@ def test_cli_is_light_and_lists_tasks():
     assert r.stdout.strip() == "light", r.stderr
     r = subprocess.run([sys.executable, "-m", "mpo.cli", "bench", "tasks"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
-    assert "tla:" in r.stdout and '"leg_penalty": 4.0' in r.stdout
+    assert "tla:" in r.stdout and '"leg_penalty": 16.0' in r.stdout
     r = subprocess.run([sys.executable, "-m", "mpo.cli", "bench", "experts", "--task", "tla", "--set", "num_env=4",
                         "--steps", "10"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "Did you mean 'num_envs'" in r.stderr

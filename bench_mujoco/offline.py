@@ -1,0 +1,231 @@
+"""Offline preference optimisation of many agents at once, in JAX.
+
+A trajectory's log-likelihood under a policy is the sum over its steps of ``log pi(a_t | s_t)``
+(``bench_mujoco.policy.log_prob``, brax's tanh-normal density of the stored pre-tanh action), and the
+trajectory's length is its number of steps. The pair's log-likelihoods go to an ``mpo`` objective,
+the same object an LLM recipe trains with. Training follows Table 6 of the thesis: minibatches of 2
+pairs, Adam at 1e-3, gradients clipped to global norm 1.3, a stage plan of (objective, epochs).
+
+The whole population of agents (seeds of a cell, later ES members) trains in one compiled program:
+``jax.vmap`` over agents of one epoch's ``jax.lax.scan`` over minibatches. Each agent has its own
+parameters, optimiser state and shuffling key; the data are shared. Python only loops over epochs (to
+show progress and stop at the first non-finite loss, naming the stage, epoch and agent).
+
+Stages: a two-step objective (``Objective.two_step``: DPO, IPO, SimPO, R-DPO, ...) trains after an SFT
+stage, and the reference of the later stage is the policy at the end of the stage before it (the SFT
+policy); a one-stage objective that needs a reference uses the starting policy. Each stage starts a
+fresh optimiser. ``progress`` (TA-MPO) runs from 0 to 1 over each stage.
+
+Only the MLP's kernels and biases train; the observation normaliser stays the starting agent's (TLA)
+or is set from the dataset's observations (random initialisation, Hopper).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+import mpo
+from mpo.errors import MPOError
+
+from .policy import PolicyConfig, init_params, log_prob
+
+log = logging.getLogger("bench_mujoco.offline")
+
+
+class NonFiniteLoss(MPOError):
+    """Training produced a NaN or inf loss or gradient."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    objective: mpo.Objective
+    epochs: int
+    name: str = ""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainSettings:
+    minibatch_size: int = 2
+    learning_rate: float = 1e-3
+    max_grad_norm: float = 1.3
+
+
+def split_params(params: Mapping[str, np.ndarray]) -> tuple[dict, dict]:
+    """(trainable MLP tensors, fixed normaliser tensors)."""
+    train = {k: v for k, v in params.items() if k.startswith("policy/")}
+    fixed = {k: v for k, v in params.items() if k.startswith("normalizer/")}
+    return train, fixed
+
+
+def dataset_normalizer(obs: np.ndarray, lengths: np.ndarray) -> dict[str, np.ndarray]:
+    """Mean and std of the observations actually visited (steps before each trajectory's end)."""
+    T = obs.shape[-2]
+    mask = np.arange(T)[None, :] < lengths.reshape(-1)[:, None]
+    x = obs.reshape(-1, T, obs.shape[-1])[mask]
+    std = np.maximum(x.std(0), 1e-3)
+    return {"normalizer/mean": x.mean(0).astype(np.float32), "normalizer/std": std.astype(np.float32)}
+
+
+def initial_params(config: PolicyConfig, n_agents: int, init: str | Mapping[str, np.ndarray], seed: int,
+                   normalizer: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Stacked parameters (leading axis = agent): copies of a given policy, or brax-style random ones."""
+    if isinstance(init, str):
+        if init != "random":
+            raise ValueError(f"init must be 'random' or a parameter mapping, got {init!r}")
+        agents = [init_params(config, seed=seed * 100_003 + i) for i in range(n_agents)]
+        if normalizer is not None:
+            for a in agents:
+                a.update({k: np.asarray(v, np.float32) for k, v in normalizer.items()})
+        return {k: np.stack([a[k] for a in agents]) for k in agents[0]}
+    return {k: np.repeat(np.asarray(v, np.float32)[None], n_agents, 0) for k, v in init.items()}
+
+
+def trajectory_logp(params, obs, raw, lengths, config: PolicyConfig):
+    """Sum of per-step log-likelihoods over the steps before each trajectory's end: (..., T, *) -> (...)."""
+    import jax.numpy as jnp
+
+    lp = log_prob(jnp, params, obs, raw, config)  # (..., T)
+    mask = jnp.arange(obs.shape[-2]) < lengths[..., None]
+    return jnp.sum(jnp.where(mask, lp, 0.0), axis=-1)
+
+
+def _pair_logps(params, data, idx, config):
+    lc = trajectory_logp(params, data["obs_c"][idx], data["raw_c"][idx], data["len_c"][idx], config)
+    lr = trajectory_logp(params, data["obs_r"][idx], data["raw_r"][idx], data["len_r"][idx], config)
+    return lc, lr
+
+
+def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, settings: TrainSettings, n_rows: int,
+                  steps_per_stage: int, with_reference: bool) -> Callable:
+    """``epoch(state, data, epoch_index) -> (state, metrics)`` for a stack of agents, jitted once.
+
+    state = (trainable params, fixed params, optimiser state, keys, reference logps (A, N, 2) or None),
+    each with a leading agent axis; ``data`` is shared. Metrics per agent and step: loss, the pair's
+    log-likelihoods, gradient norm."""
+    import jax
+    import jax.numpy as jnp
+    import optax
+
+    mb = settings.minibatch_size
+    steps = n_rows // mb
+    opt = optax.chain(optax.clip_by_global_norm(settings.max_grad_norm), optax.adam(settings.learning_rate))
+
+    def loss_fn(train, fixed, data, idx, ref, progress):
+        params = {**train, **fixed}
+        lc, lr = _pair_logps(params, data, idx, config)
+        kw = {}
+        if objective.needs_reference:
+            kw.update(ref_logp_chosen=ref[idx, 0], ref_logp_rejected=ref[idx, 1])
+        # lengths (steps) always: objectives that do not use them ignore them
+        kw.update(len_chosen=data["len_c"][idx].astype(lc.dtype), len_rejected=data["len_r"][idx].astype(lc.dtype))
+        if objective.needs_progress:
+            kw.update(progress=jnp.full(lc.shape, progress, lc.dtype))
+        loss = jnp.mean(objective(mpo.PairBatch(lc, lr, **kw)))
+        return loss, (lc, lr)
+
+    def one_agent_epoch(train, fixed, opt_state, key, ref, data, epoch):
+        key, sub = jax.random.split(key)
+        order = jax.random.permutation(sub, n_rows)[: steps * mb].reshape(steps, mb)
+
+        def step(carry, xs):
+            train, opt_state = carry
+            idx, i = xs
+            progress = jnp.minimum((epoch * steps + i) / max(steps_per_stage - 1, 1), 1.0)
+            (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress)
+            updates, opt_state = opt.update(grads, opt_state, train)
+            train = optax.apply_updates(train, updates)
+            gnorm = optax.global_norm(grads)
+            return (train, opt_state), {"loss": loss, "logp_chosen": jnp.mean(lc), "logp_rejected": jnp.mean(lr),
+                                        "accuracy": jnp.mean((lc > lr).astype(lc.dtype)), "grad_norm": gnorm}
+
+        (train, opt_state), metrics = jax.lax.scan(step, (train, opt_state), (order, jnp.arange(steps)))
+        return train, opt_state, key, metrics
+
+    ref_axis = 0 if with_reference else None
+    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, None, None))
+
+    @jax.jit
+    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch):
+        return batched(train, fixed, opt_state, keys, ref, data, epoch)
+
+    def init_opt(train):
+        return jax.vmap(opt.init)(train)
+
+    epoch_fn.init_opt = init_opt
+    epoch_fn.steps = steps
+    return epoch_fn
+
+
+def reference_logps(params_stack, data, config: PolicyConfig, chunk: int = 64):
+    """(A, N, 2) log-likelihoods of every pair under each agent's current policy (no gradient)."""
+    import jax
+    import jax.numpy as jnp
+
+    n = data["obs_c"].shape[0]
+
+    @jax.jit
+    def one(params, idx):
+        return jnp.stack(_pair_logps(params, data, idx, config), -1)
+
+    out = []
+    for s in range(0, n, chunk):
+        idx = jnp.arange(s, min(s + chunk, n))
+        out.append(jax.vmap(one, in_axes=(0, None))(params_stack, idx))
+    return jnp.concatenate(out, axis=1)
+
+
+def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config: PolicyConfig,
+                 params: Mapping[str, np.ndarray], settings: TrainSettings = TrainSettings(), seed: int = 0,
+                 progress: Callable[[int], Any] | None = None, where: str = "") -> tuple[dict, dict]:
+    """Train the stacked agents ``params`` (leading axis A) through ``stages`` on the preference data.
+
+    ``data``: obs_c, raw_c, len_c, obs_r, raw_r, len_r (numpy). Returns (final stacked params as numpy,
+    metrics: per stage, per-epoch means over steps, per agent). ``progress(n)`` is called after each
+    epoch with the number of epochs done so far (for a progress bar)."""
+    import jax
+    import jax.numpy as jnp
+
+    n_rows = int(data["obs_c"].shape[0])
+    if n_rows < settings.minibatch_size:
+        raise MPOError(f"{where}: the dataset has {n_rows} rows, fewer than one minibatch ({settings.minibatch_size})")
+    jdata = {k: jnp.asarray(v) for k, v in data.items()}
+    n_agents = next(iter(params.values())).shape[0]
+    train, fixed = split_params({k: jnp.asarray(v) for k, v in params.items()})
+    keys = jax.random.split(jax.random.PRNGKey(seed), n_agents)
+    start_policy = {**train, **fixed}
+    history = []
+    t0 = time.time()
+    done_epochs = 0
+    for si, stage in enumerate(stages):
+        obj = stage.objective
+        ref = None
+        if obj.needs_reference:
+            # the SFT policy of the stage before, or the starting policy for a first stage
+            ref_params = {**train, **fixed} if si > 0 else start_policy
+            ref = reference_logps(ref_params, jdata, config)
+        steps_per_epoch = n_rows // settings.minibatch_size
+        epoch_fn = make_epoch_fn(obj, config, settings, n_rows, steps_per_epoch * stage.epochs, ref is not None)
+        opt_state = epoch_fn.init_opt(train)
+        rows = []
+        for e in range(stage.epochs):
+            train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e)
+            m = {k: np.asarray(v) for k, v in m.items()}  # (A, steps)
+            bad = ~np.isfinite(m["loss"]) | ~np.isfinite(m["grad_norm"])
+            if bad.any():
+                a, s = map(int, np.argwhere(bad)[0])
+                raise NonFiniteLoss(f"{where}: stage {si} ({stage.name or obj.name}), epoch {e}, agent {a}, step {s}: "
+                                    f"the loss or its gradient is not finite (loss {m['loss'][a, s]}). Lower the learning "
+                                    f"rate or the objective's beta, or use squash_density for probability-domain objectives")
+            rows.append({k: v.mean(1).tolist() for k, v in m.items()})
+            done_epochs += 1
+            if progress is not None:
+                progress(done_epochs)
+        history.append({"stage": stage.name or obj.name, "objective": obj.to_dict(), "epochs": stage.epochs,
+                        "steps_per_epoch": steps_per_epoch, "per_epoch": rows})
+    final = {k: np.asarray(v) for k, v in {**train, **fixed}.items()}
+    return final, {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents)}

@@ -1,0 +1,268 @@
+"""Bench recipes (``kind: mujoco``): the schema and its cross-field checks, without jax or mujoco.
+
+A recipe names a task, its two dataset agents, the dataset scale, the settings (table columns), the
+objectives (table rows) with their hyper-parameters and stage plans, the training and evaluation
+settings, the output folder and the seed. ``recipe_from_dict(data, source)`` (what ``mpo validate``
+and ``mpo bench`` call) returns a validated :class:`BenchRecipe` or raises ``ConfigError`` naming the
+file, the key path, what was expected and the nearest valid key. docs/bench.md lists every key.
+
+Stage plans: an objective entry may give ``stages`` explicitly; otherwise a two-step objective
+(``Objective.two_step``: DPO, IPO, SimPO, R-DPO, KTO, f-DPO) gets ``training.sft_epochs`` of SFT and
+then ``training.epochs - training.sft_epochs`` of itself (the thesis: 10 + 2), and every other
+objective ``training.epochs`` of itself (12). The resolved recipe a run writes spells the plan out.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal, Mapping
+
+import mpo
+from mpo.errors import ConfigError, MPOError, nearest
+from mpo.recipe import build
+
+EXPERTS_DIR = Path(__file__).resolve().parent / "experts"
+
+
+def _fail(source: str, where: str, message: str) -> ConfigError:
+    return ConfigError(f"{source}: {where}: {message}")
+
+
+@dataclass
+class AgentsSpec:
+    good: str  # checkpoint folder: TLA's target agent, Hopper's expert
+    bad: str  # TLA's original agent, Hopper's bad agent
+
+
+@dataclass
+class DatasetSpec:
+    rows: int = 1280
+    trajectory_length: int = 1000
+    judge_temperature: float = 10.0
+    cache_dir: str = "runs/bench_cache"
+
+    def __post_init__(self):
+        if self.rows < 2:
+            raise ConfigError(f"rows: expected an integer >= 2, got {self.rows}")
+        if self.trajectory_length < 1:
+            raise ConfigError(f"trajectory_length: expected a positive integer, got {self.trajectory_length}")
+        if self.judge_temperature < 0:
+            raise ConfigError(f"judge_temperature: expected a number >= 0 (0 = always the higher return), "
+                              f"got {self.judge_temperature}")
+
+
+@dataclass
+class SettingSpec:
+    name: str
+    kind: Literal["base", "noisy", "mixed"]
+    flip: float = 0.0  # noisy: probability of flipping each label
+
+    def __post_init__(self):
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.name):
+            raise ConfigError(f"name: letters, digits, '_', '.' or '-' (it names a folder), got {self.name!r}")
+        if self.kind == "noisy" and not 0.0 < self.flip < 1.0:
+            raise ConfigError(f"flip: a noisy setting needs a flip probability in (0, 1), got {self.flip}")
+        if self.kind != "noisy" and self.flip:
+            raise ConfigError(f"flip: only noisy settings flip labels (this one is {self.kind!r}); remove flip")
+
+
+@dataclass
+class StageSpec:
+    objective: str  # an objective name ("sft", ...) or "self": the entry's own objective
+    epochs: int
+
+    def __post_init__(self):
+        if self.epochs < 1:
+            raise ConfigError(f"epochs: expected a positive integer, got {self.epochs}")
+
+
+@dataclass
+class ObjectiveSpec:
+    label: str  # the table row, e.g. "DPO" or "TA-MPO (t^2)"
+    name: str | None = None  # an mpo objective (`mpo objectives`)
+    file: str | None = None  # or an objective file (a discovered objective)
+    params: dict[str, Any] = field(default_factory=dict)
+    setting_params: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-setting overrides
+    stages: list[StageSpec] | None = None
+
+    def __post_init__(self):
+        if (self.name is None) == (self.file is None):
+            raise ConfigError("expected exactly one of 'name' (an objective, see `mpo objectives`) or 'file' "
+                              "(an objective file)")
+        if not re.fullmatch(r"[^/\\\n]{1,80}", self.label):
+            raise ConfigError(f"label: 1-80 characters without '/', got {self.label!r}")
+
+
+@dataclass
+class TrainingSpec:
+    epochs: int = 12
+    sft_epochs: int = 10  # SFT epochs before a two-step objective (the rest of `epochs` are its own)
+    minibatch_size: int = 2
+    learning_rate: float = 1e-3
+    max_grad_norm: float = 1.3
+    agents: int = 25  # agents per cell (seeds), trained together (vmap)
+    init: Literal["bad", "random"] = "bad"  # TLA: from the original agent; Hopper: random
+
+    def __post_init__(self):
+        for k in ("epochs", "minibatch_size", "agents"):
+            if getattr(self, k) < 1:
+                raise ConfigError(f"{k}: expected a positive integer, got {getattr(self, k)}")
+        if not 0 <= self.sft_epochs < self.epochs:
+            raise ConfigError(f"sft_epochs: expected 0 <= sft_epochs < epochs ({self.epochs}), got {self.sft_epochs}")
+        if not self.learning_rate > 0 or not self.max_grad_norm > 0:
+            raise ConfigError("learning_rate and max_grad_norm: expected numbers > 0")
+
+
+@dataclass
+class EvaluationSpec:
+    episodes: int = 100  # per agent, the same start states for every agent
+    engine: Literal["mujoco", "mjx"] = "mujoco"
+    deterministic: bool = False  # False: actions sampled from the policy, as the data were
+    episode_length: int = 1000
+    reference_agents: bool = True  # also evaluate the two dataset agents (table rows)
+
+    def __post_init__(self):
+        if self.episodes < 1 or self.episode_length < 1:
+            raise ConfigError("episodes and episode_length: expected positive integers")
+
+
+@dataclass(kw_only=True)
+class BenchRecipe:
+    kind: Literal["mujoco"]
+    name: str | None = None
+    description: str | None = None
+    task: Literal["tla", "hopper"]
+    task_params: dict[str, Any] = field(default_factory=dict)  # e.g. {leg_penalty: 16.0}
+    agents: AgentsSpec
+    dataset: DatasetSpec = field(default_factory=DatasetSpec)
+    settings: list[SettingSpec]
+    objectives: list[ObjectiveSpec]
+    training: TrainingSpec = field(default_factory=TrainingSpec)
+    evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
+    output_dir: str | None = None
+    nthread: int | None = None  # simulation threads (default: all cores)
+    seed: int = 0
+
+    # -- resolved views (not recipe keys) ---------------------------------------------------------------
+    def objective(self, i: int, setting: str) -> "mpo.Objective":
+        return _objective(self.objectives[i], setting, "<recipe>", f"objectives.{i}")
+
+    def stages(self, i: int, setting: str) -> list[tuple["mpo.Objective", int]]:
+        """[(objective, epochs), ...] of entry ``i`` in ``setting``."""
+        return _stages(self, i, setting, "<recipe>")
+
+
+# ---------------------------------------------------------------------------------------------------
+
+
+def find_path(p: str, source: str) -> Path | None:
+    """A relative path is tried against the current folder, the recipe's folder and the shipped experts."""
+    cand = Path(p).expanduser()
+    if cand.is_absolute():
+        return cand if cand.exists() else None
+    for base in (Path.cwd(), Path(source).parent, EXPERTS_DIR):
+        if (base / cand).exists():
+            return (base / cand).resolve()
+    return None
+
+
+def _objective(spec: ObjectiveSpec, setting: str, source: str, where: str) -> "mpo.Objective":
+    params = {**spec.params, **spec.setting_params.get(setting, {})}
+    if spec.file is not None:
+        found = find_path(spec.file, source)
+        if found is None or not found.is_file():
+            raise _fail(source, f"{where}.file", f"no such objective file {spec.file!r}")
+        try:
+            obj = mpo.load_objective(found)
+            return obj.replace(**params) if params else obj
+        except MPOError as e:
+            raise _fail(source, f"{where}.params", str(e)) from None
+    try:
+        return mpo.Objective(spec.name, params)
+    except ConfigError as e:
+        msg = str(e)
+        sub = "name" if msg.startswith("unknown objective") else "params"
+        raise _fail(source, f"{where}.{sub}", msg) from None
+
+
+def _stages(r: BenchRecipe, i: int, setting: str, source: str) -> list:
+    spec = r.objectives[i]
+    own = _objective(spec, setting, source, f"objectives.{i}")
+    if spec.stages is not None:
+        out = []
+        for j, st in enumerate(spec.stages):
+            if st.objective == "self":
+                out.append((own, st.epochs))
+            else:
+                try:
+                    out.append((mpo.objective(st.objective), st.epochs))
+                except ConfigError as e:
+                    raise _fail(source, f"objectives.{i}.stages.{j}.objective", f"{e} (or 'self')") from None
+        return out
+    t = r.training
+    if own.two_step and own.name != "sft" and t.sft_epochs > 0:
+        return [(mpo.objective("sft"), t.sft_epochs), (own, t.epochs - t.sft_epochs)]
+    return [(own, t.epochs)]
+
+
+def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
+    """The validated recipe, or a ConfigError naming file, key path, what was expected, nearest key."""
+    r = build(BenchRecipe, data, source)
+    from .tasks import get_task
+
+    try:
+        get_task(r.task, **r.task_params)
+    except ConfigError as e:
+        raise _fail(source, "task_params", str(e)) from None
+    for key in ("good", "bad"):
+        p = getattr(r.agents, key)
+        found = find_path(p, source)
+        if found is None or not (found / "policy.safetensors").is_file():
+            raise _fail(source, f"agents.{key}", f"no checkpoint folder {p!r} (a folder with policy.safetensors; "
+                                                 f"looked in the current folder, {Path(source).parent} and "
+                                                 f"{EXPERTS_DIR}; train one with `mpo bench experts`)")
+        setattr(r.agents, key, str(found))
+    if not r.settings:
+        raise _fail(source, "settings", "expected at least one setting, e.g. [{name: base, kind: base}]")
+    if not r.objectives:
+        raise _fail(source, "objectives", "expected at least one objective, e.g. [{label: DPO, name: dpo}]")
+    for what, items, key in (("setting", r.settings, "name"), ("objective", r.objectives, "label")):
+        names = [getattr(x, key) for x in items]
+        for i, n in enumerate(names):
+            if names.index(n) != i:
+                raise _fail(source, f"{what}s.{i}.{key}", f"{n!r} is used twice; {what} {key}s must differ")
+    setting_names = [s.name for s in r.settings]
+    if r.dataset.rows < r.training.minibatch_size:
+        raise _fail(source, "dataset.rows", f"{r.dataset.rows} rows is fewer than one minibatch "
+                                            f"(training.minibatch_size = {r.training.minibatch_size})")
+    for i, spec in enumerate(r.objectives):
+        for s in spec.setting_params:
+            if s not in setting_names:
+                raise _fail(source, f"objectives.{i}.setting_params.{s}",
+                            f"no such setting; settings are {', '.join(setting_names)}.{nearest(s, setting_names)}")
+        for s in setting_names:
+            stages = _stages(r, i, s, source)
+            for j, (obj, _) in enumerate(stages):
+                if obj.needs_reference and j == 0 and r.training.init == "random":
+                    raise _fail(source, f"objectives.{i}",
+                                f"{obj.name!r} needs a reference policy, but agents start from random "
+                                "initialisation: give it an SFT stage first (its reference is then the SFT policy)")
+    return r
+
+
+def resolved(r: BenchRecipe, source: str | None = None) -> BenchRecipe:
+    """A copy with the defaults a run fills in: name, output_dir, explicit stage plans."""
+    stem = Path(source).stem if source else "bench"
+    name = r.name or stem
+    objs = []
+    for i, spec in enumerate(r.objectives):
+        if spec.stages is None:
+            first = _stages(r, i, r.settings[0].name, source or "<recipe>")
+            plan = [StageSpec("self" if j == len(first) - 1 else obj.name, ep)
+                    for j, (obj, ep) in enumerate(first)]
+            spec = dataclasses.replace(spec, stages=plan)
+        objs.append(spec)
+    return dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/bench/{name}", objectives=objs)

@@ -1,0 +1,132 @@
+"""The bench's results as Table 1 of the thesis lays them out, and as a plot.
+
+Rows are objectives, columns are dataset settings; each cell is the mean over agents of each agent's
+mean return, plus or minus the standard error over agents. The best mean of each column is bold, and
+so is any other whose interval (mean +- SE) overlaps the best one's (the thesis underlines "the highest,
+or two highest if their confidence interval overlaps"). The two dataset agents follow as reference rows
+(mean +- SE over episodes).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import logging
+from pathlib import Path
+
+log = logging.getLogger("bench_mujoco.report")
+
+AGENT_NAMES = {"tla": {"good": "target agent", "bad": "original agent"},
+               "hopper": {"good": "expert agent", "bad": "bad agent"}}
+
+
+def _fmt(mean, se) -> str:
+    return f"{mean:.0f} ± {se:.0f}" if se is not None else f"{mean:.0f}"
+
+
+def best_marks(cells: dict, settings: list, objectives: list) -> set:
+    """(objective, setting) pairs to mark: the best mean, and any whose interval overlaps it."""
+    marks = set()
+    for s in settings:
+        col = [(o, cells[(o, s)]) for o in objectives if (o, s) in cells]
+        if not col:
+            continue
+        top_o, top = max(col, key=lambda x: x[1]["mean"])
+        lo = top["mean"] - (top["se"] or 0.0)
+        for o, c in col:
+            if o == top_o or c["mean"] + (c["se"] or 0.0) >= lo:
+                marks.add((o, s))
+    return marks
+
+
+def table_markdown(task: str, settings: list, objectives: list, results: list, agents: dict,
+                   episodes: int) -> str:
+    cells = {(c["objective"], c["setting"]): c for c in results}
+    marks = best_marks(cells, settings, objectives)
+    n_agents = {c["n_agents"] for c in results}
+    lines = [f"| objective | {' | '.join(settings)} |", "| --- |" + " --- |" * len(settings)]
+    for o in objectives:
+        row = []
+        for s in settings:
+            c = cells.get((o, s))
+            if c is None:
+                row.append("")
+                continue
+            text = _fmt(c["mean"], c["se"])
+            row.append(f"**{text}**" if (o, s) in marks else text)
+        lines.append(f"| {o} | {' | '.join(row)} |")
+    names = AGENT_NAMES.get(task, {"good": "good agent", "bad": "bad agent"})
+    for key in ("good", "bad"):
+        if key in agents:
+            a = agents[key]
+            lines.append(f"| *{names[key]} ({key}, dataset)* | " + " | ".join([f"*{_fmt(a['mean'], a['se'])}*"] * len(settings)) + " |")
+    note = (f"\nReturn on `{task}`: mean ± standard error over {'/'.join(map(str, sorted(n_agents)))} agents of each "
+            f"agent's mean over {episodes} episodes (the dataset agents: over episodes). Bold: the best of each "
+            f"column and any whose interval overlaps it.\n")
+    return "\n".join(lines) + "\n" + note
+
+
+def table_csv(results: list) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["setting", "objective", "mean", "se", "n_agents", "episodes"])
+    for c in results:
+        w.writerow([c["setting"], c["objective"], f"{c['mean']:.3f}", "" if c["se"] is None else f"{c['se']:.3f}",
+                    c["n_agents"], c["episodes"]])
+    return buf.getvalue()
+
+
+def per_agent_csv(results: list) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["setting", "objective", "agent", "mean_return", "episodes"])
+    for c in results:
+        for a, m in enumerate(c["per_agent"]):
+            w.writerow([c["setting"], c["objective"], a, f"{m:.3f}", c["episodes"]])
+    return buf.getvalue()
+
+
+def plot(path: Path, task: str, settings: list, objectives: list, results: list, agents: dict) -> Path | None:
+    """Grouped bars (objectives within each setting) with standard errors; the agents as lines."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        log.warning("matplotlib is not installed: no plot (pip install 'mirror-po[plot]')")
+        return None
+    import numpy as np
+
+    cells = {(c["objective"], c["setting"]): c for c in results}
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 + 0.35 * len(objectives) * len(settings)), 4.2))
+    width = 0.8 / max(1, len(objectives))
+    x = np.arange(len(settings))
+    cmap = plt.get_cmap("tab20" if len(objectives) > 10 else "tab10")
+    for j, o in enumerate(objectives):
+        means = [cells[(o, s)]["mean"] if (o, s) in cells else np.nan for s in settings]
+        ses = [(cells[(o, s)]["se"] or 0.0) if (o, s) in cells else 0.0 for s in settings]
+        ax.bar(x - 0.4 + width * (j + 0.5), means, width, yerr=ses, capsize=2, label=o, color=cmap(j))
+    names = AGENT_NAMES.get(task, {"good": "good agent", "bad": "bad agent"})
+    for key, style in (("good", "--"), ("bad", ":")):
+        if key in agents:
+            ax.axhline(agents[key]["mean"], color="k", ls=style, lw=1, label=f"{names[key]} ({agents[key]['mean']:.0f})")
+    ax.set_xticks(x, settings)
+    ax.set_ylabel(f"return on {task}")
+    ax.set_title(f"{task}: offline preference optimisation, mean ± SE over agents")
+    ax.legend(fontsize=7, ncol=2, loc="best")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def write_report(run_dir, r, results: list, agents: dict) -> None:
+    run_dir = Path(run_dir)
+    settings = [s.name for s in r.settings]
+    objectives = [o.label for o in r.objectives]
+    md = table_markdown(r.task, settings, objectives, results, agents, r.evaluation.episodes)
+    (run_dir / "table.md").write_text(f"# {r.name}: {r.description or r.task}\n\n{md}")
+    (run_dir / "table.csv").write_text(table_csv(results))
+    (run_dir / "results.csv").write_text(per_agent_csv(results))
+    plot(run_dir / "plot.png", r.task, settings, objectives, results, agents)

@@ -1,0 +1,217 @@
+"""``mpo bench RECIPE``: datasets -> offline training of every cell -> evaluation -> table and plot.
+
+A cell is one (setting, objective) pair of the table: ``training.agents`` agents trained together
+(``bench_mujoco.offline``) on the setting's dataset, then each evaluated on the task over
+``evaluation.episodes`` episodes from the same start states. Read top to bottom, ``run`` is the whole
+comparison.
+
+Run folder (``output_dir``):
+    resolved_recipe.yaml        the recipe with every default and stage plan spelled out
+    run.json                    versions, seed, argv, git commit, machine (``mpo.provenance``)
+    datasets.json               each setting's dataset folder (in the cache), label file and statistics
+    agents.json                 the two dataset agents' returns on the same evaluation starts
+    cells/<setting>/<objective>/  params.safetensors (stacked agents), metrics.json (training curves per
+                                agent and epoch), returns.json (per agent and episode), DONE
+    results.json, results.csv   per cell and per agent; timings, agents trained per minute
+    table.md, table.csv         Table-1 layout: rows objectives, columns settings, mean +- SE over agents
+    plot.png                    the same as bars with standard errors, the two agents as lines
+    DONE                        written last
+
+Running the same recipe again resumes: finished cells (with DONE) are read back, not retrained. A
+folder holding a different recipe is refused, naming the first differences.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mpo.errors import ConfigError
+from mpo.recipe import apply_overrides, dump_yaml, read_yaml
+
+from .recipe import BenchRecipe, recipe_from_dict, resolved
+
+log = logging.getLogger("bench_mujoco.runner")
+
+
+def load_recipe(path, overrides=()) -> BenchRecipe:
+    path = Path(path)
+    data = apply_overrides(read_yaml(path), list(overrides), source=f"{path} (overrides)")
+    if data.get("kind") != "mujoco":
+        raise ConfigError(f"{path}: kind: `mpo bench` runs recipes of kind 'mujoco', this one is {data.get('kind')!r}")
+    return recipe_from_dict(data, str(path))
+
+
+def slug(label: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
+    return s or "objective"
+
+
+def _check_existing(run_dir: Path, text: str):
+    prev = run_dir / "resolved_recipe.yaml"
+    if prev.exists() and prev.read_text() != text:
+        import difflib
+
+        diff = [d for d in difflib.unified_diff(prev.read_text().splitlines(), text.splitlines(), lineterm="", n=0)
+                if d[:1] in "+-" and not d.startswith(("+++", "---"))]
+        raise ConfigError(f"{run_dir} holds a run of a different recipe ({'; '.join(diff[:4])}). Resume it with the "
+                          f"same recipe, or write into another folder (output_dir=...)")
+
+
+def _write_text_atomic(path: Path, text: str):
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def _agent_scores(returns: np.ndarray) -> dict:
+    """Per-agent mean over episodes, then mean and standard error over agents."""
+    per_agent = returns.mean(1)
+    n = per_agent.size
+    return {"mean": float(per_agent.mean()), "se": float(per_agent.std(ddof=1) / np.sqrt(n)) if n > 1 else None,
+            "n_agents": int(n), "episodes": int(returns.shape[1]), "per_agent": per_agent.tolist()}
+
+
+def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | None = None) -> Path:
+    """Run the comparison ``recipe`` describes; returns the run folder."""
+    if not isinstance(recipe, BenchRecipe):
+        source = source or str(recipe)
+        recipe = load_recipe(recipe, overrides)
+    r = resolved(recipe, source)
+    run_dir = Path(r.output_dir)
+    text = dump_yaml(r)
+    _check_existing(run_dir, text)
+    if (run_dir / "DONE").exists():
+        log.info("%s is complete already (remove it or choose another output_dir to run again)", run_dir)
+        return run_dir
+
+    # Validated; from here on jax and mujoco load.
+    from tqdm import tqdm
+
+    from mpo.provenance import run_info, write_json_atomic
+
+    from . import dataset as ds, offline
+    from .evaluate import evaluate_agents
+    from .report import write_report
+    from .tasks import get_task
+
+    run_dir.mkdir(parents=True, exist_ok=True)
+    _write_text_atomic(run_dir / "resolved_recipe.yaml", text)
+    write_json_atomic(run_dir / "run.json", run_info(kind="bench-run", recipe=source, seed=r.seed))
+    task = get_task(r.task, **r.task_params)
+    timing = {"datasets_s": 0.0, "train_s": 0.0, "eval_s": 0.0}
+
+    # 1. Datasets: one trajectory pool per pool kind (base settings share one), labels per setting.
+    t0 = time.time()
+    settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
+    pools = {}
+    for pool in dict.fromkeys(s.pool for s in settings):
+        pools[pool] = ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
+                                    r.dataset.trajectory_length, r.seed, [s for s in settings if s.pool == pool],
+                                    r.dataset.judge_temperature, nthread=r.nthread)
+    timing["datasets_s"] = round(time.time() - t0, 1)
+    write_json_atomic(run_dir / "datasets.json", {
+        s.name: {"folder": str(pools[s.pool]), "labels": ds.labels_name(s, r.dataset.judge_temperature),
+                 **json.loads((pools[s.pool] / "dataset.json").read_text())["labels"][ds.labels_name(s, r.dataset.judge_temperature)]}
+        for s in settings})
+
+    # 2. The dataset's two agents on the evaluation starts (the table's reference rows).
+    ev = r.evaluation
+    eval_seed = r.seed + 1000  # evaluation starts differ from the dataset's
+    good, bad = ds.load_agent(r.agents.good), ds.load_agent(r.agents.bad)
+    config = bad[1]
+    if good[1] != bad[1]:
+        raise ConfigError(f"agents.good and agents.bad have different policy networks ({good[1]} vs {bad[1]})")
+    agents_file = run_dir / "agents.json"
+    if ev.reference_agents and not agents_file.exists():
+        t0 = time.time()
+        stacked = {k: np.stack([good[0][k], bad[0][k]]) for k in good[0]}
+        res = evaluate_agents(stacked, config, task, ev.episodes, eval_seed, ev.engine, ev.deterministic,
+                              ev.episode_length, r.nthread)
+        doc = {name: {"folder": folder, "label": man.get("label"), **_episode_stats(res["return"][i]),
+                      "mean_length": float(res["length"][i].mean())}
+               for i, (name, folder, man) in enumerate((("good", r.agents.good, good[2]), ("bad", r.agents.bad, bad[2])))}
+        write_json_atomic(agents_file, doc)
+        timing["eval_s"] += time.time() - t0
+
+    # 3. Every cell: train the agents together, evaluate them, write the cell's files.
+    cells = [(s, i, spec) for s in settings for i, spec in enumerate(r.objectives)]
+    bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
+    results = []
+    trained_agents, train_s = 0, 0.0
+    for s, i, spec in cells:
+        cdir = run_dir / "cells" / s.name / slug(spec.label)
+        bar.set_postfix_str(f"{s.name} / {spec.label}")
+        if (cdir / "DONE").exists():
+            results.append(json.loads((cdir / "returns.json").read_text()))
+            bar.update(1)
+            continue
+        t0 = time.time()
+        pool = ds.read_pool(pools[s.pool])
+        data = ds.preference_arrays(pool, ds.read_labels(pools[s.pool], s, r.dataset.judge_temperature))
+        if r.training.init == "bad":
+            init = offline.initial_params(config, r.training.agents, bad[0], r.seed)
+        else:
+            norm = offline.dataset_normalizer(pool["obs"], pool["length"])
+            init = offline.initial_params(config, r.training.agents, "random", r.seed, normalizer=norm)
+        stages = [offline.Stage(obj, ep, f"{j}-{obj.name}") for j, (obj, ep) in enumerate(r.stages(i, s.name))]
+        settings_t = offline.TrainSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
+        params, metrics = offline.train_agents(data, stages, config, init, settings_t, seed=r.seed,
+                                               where=f"{source or r.name}: cell {s.name} / {spec.label}")
+        dt_train = time.time() - t0
+        t1 = time.time()
+        res = evaluate_agents(params, config, task, ev.episodes, eval_seed, ev.engine, ev.deterministic,
+                              ev.episode_length, r.nthread)
+        dt_eval = time.time() - t1
+        cdir.mkdir(parents=True, exist_ok=True)
+        _save_stack(cdir / "params.safetensors", params, config)
+        write_json_atomic(cdir / "metrics.json", {**metrics, "train_s": round(dt_train, 2)})
+        row = {"setting": s.name, "objective": spec.label, "objective_spec": r.objectives[i].name or r.objectives[i].file,
+               "stages": [{"objective": st.objective.to_dict(), "epochs": st.epochs} for st in stages],
+               **_agent_scores(res["return"]), "returns": res["return"].tolist(),
+               "lengths": res["length"].tolist(), "train_s": round(dt_train, 2), "eval_s": round(dt_eval, 2)}
+        write_json_atomic(cdir / "returns.json", row)
+        (cdir / "DONE").write_text("ok\n")
+        results.append(row)
+        trained_agents += r.training.agents
+        train_s += dt_train
+        timing["train_s"] += dt_train
+        timing["eval_s"] += dt_eval
+        log.info("%s / %s: %.0f +- %s over %d agents (train %.0f s, eval %.0f s)", s.name, spec.label, row["mean"],
+                 "n/a" if row["se"] is None else f"{row['se']:.0f}", row["n_agents"], dt_train, dt_eval)
+        bar.update(1)
+    bar.close()
+
+    # 4. Results, table, plot; DONE last.
+    agents = json.loads(agents_file.read_text()) if agents_file.exists() else {}
+    timing = {k: round(v, 1) for k, v in timing.items()}
+    if trained_agents:
+        timing["agents_trained_per_minute"] = round(trained_agents / (train_s / 60.0), 2)
+    write_json_atomic(run_dir / "results.json", {"task": r.task, "settings": [s.name for s in settings],
+                                                 "objectives": [o.label for o in r.objectives], "cells": results,
+                                                 "agents": agents, "timing_this_session": timing})
+    write_report(run_dir, r, results, agents)
+    (run_dir / "DONE").write_text("ok\n")
+    return run_dir
+
+
+def _episode_stats(returns: np.ndarray) -> dict:
+    x = np.asarray(returns, np.float64)
+    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else None,
+            "episodes": int(x.size)}
+
+
+def _save_stack(path: Path, params, config):
+    from safetensors.numpy import save_file
+
+    meta = {"format": "mpo-bench-policy-stack/1", "config": json.dumps(config.to_dict()),
+            "agents": str(next(iter(params.values())).shape[0])}
+    tmp = path.with_name(f".{path.name}.tmp")
+    save_file({k: np.ascontiguousarray(v, np.float32) for k, v in params.items()}, str(tmp), metadata=meta)
+    tmp.replace(path)
