@@ -64,7 +64,8 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
 
         raise ConfigError(f"unknown engine {engine!r}: choose mujoco or mjx.{nearest(engine, ['mujoco', 'mjx'])}")
     out = summarise(res["return"], res["length"], time.time() - t0)
-    out.update(engine=engine, task=task.name, deterministic=deterministic, seed=seed)
+    out.update(engine=engine, task=task.name, deterministic=deterministic, seed=seed,
+               task_definition=task.to_dict())  # the penalty weight etc. the number was measured with
     return out
 
 

@@ -99,7 +99,7 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     import numpy as np
 
     cells = {(c["objective"], c["setting"]): c for c in results}
-    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 + 0.35 * len(objectives) * len(settings)), 4.2))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.2 + 0.35 * len(objectives) * len(settings)) + 2.2, 4.2))
     width = 0.8 / max(1, len(objectives))
     x = np.arange(len(settings))
     cmap = plt.get_cmap("tab20" if len(objectives) > 10 else "tab10")
@@ -114,7 +114,7 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     ax.set_xticks(x, settings)
     ax.set_ylabel(f"return on {task}")
     ax.set_title(f"{task}: offline preference optimisation, mean ± SE over agents")
-    ax.legend(fontsize=7, ncol=2, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside: bars stay visible
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -62,3 +62,14 @@ def test_overrides():
         apply_overrides(GOOD, ["seed"])
     with pytest.raises(ConfigError, match="sed: unknown key"):
         build(Schema, apply_overrides(GOOD, ["sed=1"]), "r.yaml")
+
+
+def test_duplicate_keys_are_an_error(tmp_path):
+    from mpo.recipe import read_yaml
+
+    p = tmp_path / "dup.yaml"
+    p.write_text("kind: mujoco\nobjectives: []\nseed: 1\nobjectives: [{label: a}]\n")
+    with pytest.raises(ConfigError, match=r"dup.yaml.*'objectives' appears twice"):
+        read_yaml(p)
+    p.write_text("a: {b: 1, c: 2}\nd: 1e-3\n")
+    assert read_yaml(p) == {"a": {"b": 1, "c": 2}, "d": 0.001}
