@@ -1,11 +1,11 @@
-# Two commands get a newcomer from clone to result: `make demo` and `make test`.
+# Two commands get a newcomer from clone to result: `make quickstart` and `make test`.
 # Both create (or reuse) the virtual environment .venv in this checkout from requirements/lock.txt.
 PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: venv demo test test-fast lock clean
+.PHONY: venv quickstart demo test test-fast lock clean
 
 $(STAMP): requirements/lock.txt pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -15,6 +15,10 @@ $(STAMP): requirements/lock.txt pyproject.toml
 	@touch $@
 
 venv: $(STAMP)
+
+# The bench's quick start: seven objectives on the Three-Legged Ant -> runs/bench/quickstart/table.md
+quickstart: $(STAMP)
+	$(BIN)/mpo bench recipes/mujoco/quickstart.yaml
 
 demo: $(STAMP)
 	$(BIN)/mpo demo
@@ -34,4 +38,4 @@ lock:
 	mv requirements/lock.txt.new requirements/lock.txt
 
 clean:
-	rm -rf $(VENV) runs/demo
+	rm -rf $(VENV) runs/demo runs/bench/quickstart

@@ -46,6 +46,7 @@ import json
 import logging
 import shutil
 import time
+import zipfile
 from pathlib import Path
 from typing import Mapping
 
@@ -102,7 +103,8 @@ def file_sha256(path) -> str:
 
 def bradley_terry(returns: np.ndarray, temperature: float, rng: np.random.Generator):
     """(chosen index (N,), P(first chosen) (N,)) for returns (N, 2) under a Bradley-Terry judge."""
-    diff = (returns[:, 0] - returns[:, 1]) / temperature if temperature > 0 else np.sign(returns[:, 0] - returns[:, 1]) * np.inf
+    gap = returns[:, 0] - returns[:, 1]
+    diff = gap / temperature if temperature > 0 else np.where(gap > 0, np.inf, np.where(gap < 0, -np.inf, 0.0))
     p_first = 0.5 * (1.0 + np.tanh(0.5 * np.nan_to_num(diff, posinf=1e3, neginf=-1e3)))  # sigmoid, no overflow
     p_first = np.where(returns[:, 0] == returns[:, 1], 0.5, p_first)
     first = rng.random(returns.shape[0]) < p_first
@@ -243,8 +245,9 @@ def ensure_labels(folder: Path, settings: list[Setting], temperature: float, see
     changed = False
     for s in settings:
         name = labels_name(s, temperature)
-        if (folder / name).exists():
-            continue
+        known = doc["labels"].get(name, {})
+        if (folder / name).exists() and known.get("setting") == dataclasses.asdict(s) and known.get("temperature") == temperature:
+            continue  # labelled already for this very setting (a same-named one with another kind or flip is relabelled)
         lab = label(pool["returns"], s, temperature, seed)
         tmp = folder / f".{name}.tmp.npz"
         np.savez(tmp, **lab)
@@ -274,7 +277,7 @@ def read_pool(folder, arrays=tuple(POOL_ARRAYS)) -> dict:
     try:
         with np.load(file, allow_pickle=False) as z:
             out = {k: z[k] for k in arrays}
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # a truncated or damaged npz
         raise FileFormatError(f"{file}: not a readable bench dataset ({e}); delete {folder} and run again") from None
     n = out[arrays[0]].shape[0]
     for k, v in out.items():
@@ -291,7 +294,7 @@ def read_labels(folder, setting: Setting, temperature: float) -> dict:
     try:
         with np.load(file, allow_pickle=False) as z:
             out = {k: z[k] for k in ("chosen", "p_first", "flipped")}
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:  # a truncated or damaged npz
         raise FileFormatError(f"{file}: not a readable label file ({e})") from None
     if not np.isin(out["chosen"], (0, 1)).all():
         row = int(np.nonzero(~np.isin(out["chosen"], (0, 1)))[0][0])

@@ -100,6 +100,24 @@ def _pair_logps(params, data, idx, config):
     return lc, lr
 
 
+_EPOCH_FNS: dict = {}
+
+
+def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, settings: TrainSettings, n_rows: int,
+                 steps_per_stage: int, with_reference: bool) -> Callable:
+    """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
+    objective) reuse one compiled program instead of compiling it again."""
+    import json
+
+    key = (json.dumps(objective.to_dict(), sort_keys=True, default=str), config, settings, n_rows, steps_per_stage,
+           with_reference)
+    if key not in _EPOCH_FNS:
+        if len(_EPOCH_FNS) > 64:
+            _EPOCH_FNS.clear()
+        _EPOCH_FNS[key] = make_epoch_fn(objective, config, settings, n_rows, steps_per_stage, with_reference)
+    return _EPOCH_FNS[key]
+
+
 def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, settings: TrainSettings, n_rows: int,
                   steps_per_stage: int, with_reference: bool) -> Callable:
     """``epoch(state, data, epoch_index) -> (state, metrics)`` for a stack of agents, jitted once.
@@ -139,7 +157,7 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, settings: Trai
             (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress)
             updates, opt_state = opt.update(grads, opt_state, train)
             train = optax.apply_updates(train, updates)
-            gnorm = optax.global_norm(grads)
+            gnorm = optax.tree.norm(grads)
             return (train, opt_state), {"loss": loss, "logp_chosen": jnp.mean(lc), "logp_rejected": jnp.mean(lr),
                                         "accuracy": jnp.mean((lc > lr).astype(lc.dtype)), "grad_norm": gnorm}
 
@@ -209,7 +227,7 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             ref_params = {**train, **fixed} if si > 0 else start_policy
             ref = reference_logps(ref_params, jdata, config)
         steps_per_epoch = n_rows // settings.minibatch_size
-        epoch_fn = make_epoch_fn(obj, config, settings, n_rows, steps_per_epoch * stage.epochs, ref is not None)
+        epoch_fn = epoch_fn_for(obj, config, settings, n_rows, steps_per_epoch * stage.epochs, ref is not None)
         opt_state = epoch_fn.init_opt(train)
         rows = []
         for e in range(stage.epochs):

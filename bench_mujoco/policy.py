@@ -149,7 +149,9 @@ class StackedPolicy:
     def __call__(self, obs: np.ndarray, rng: np.random.Generator | None, env_index: np.ndarray):
         noise = None
         if not self.deterministic:
-            noise = rng.standard_normal((obs.shape[0], self.config.action_size))
+            # one draw for every environment, live or not, so an agent's noise does not depend on
+            # which other environments have ended
+            noise = rng.standard_normal((self.agent_of.size, self.config.action_size))[env_index]
         action = np.empty((obs.shape[0], self.config.action_size))
         raw = np.empty_like(action)
         who = self.agent_of[env_index]

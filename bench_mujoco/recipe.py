@@ -169,8 +169,15 @@ def find_path(p: str, source: str) -> Path | None:
     return None
 
 
+def objective_folder(label: str) -> str:
+    """The cell folder of a table row: its label with anything but letters, digits, '_', '.', '-' as '-'."""
+    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
+    return s or "objective"
+
+
 def _objective(spec: ObjectiveSpec, setting: str, source: str, where: str) -> "mpo.Objective":
     params = {**spec.params, **spec.setting_params.get(setting, {})}
+    pwhere = f"{where}.setting_params.{setting}" if setting in spec.setting_params else f"{where}.params"
     if spec.file is not None:
         found = find_path(spec.file, source)
         if found is None or not found.is_file():
@@ -179,13 +186,12 @@ def _objective(spec: ObjectiveSpec, setting: str, source: str, where: str) -> "m
             obj = mpo.load_objective(found)
             return obj.replace(**params) if params else obj
         except MPOError as e:
-            raise _fail(source, f"{where}.params", str(e)) from None
+            raise _fail(source, pwhere, str(e)) from None
     try:
         return mpo.Objective(spec.name, params)
     except ConfigError as e:
         msg = str(e)
-        sub = "name" if msg.startswith("unknown objective") else "params"
-        raise _fail(source, f"{where}.{sub}", msg) from None
+        raise _fail(source, f"{where}.name" if msg.startswith("unknown objective") else pwhere, msg) from None
 
 
 def _stages(r: BenchRecipe, i: int, setting: str, source: str) -> list:
@@ -234,6 +240,13 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
         for i, n in enumerate(names):
             if names.index(n) != i:
                 raise _fail(source, f"{what}s.{i}.{key}", f"{n!r} is used twice; {what} {key}s must differ")
+    folders = {}
+    for i, o in enumerate(r.objectives):
+        f = objective_folder(o.label)
+        if f in folders:
+            raise _fail(source, f"objectives.{i}.label", f"{o.label!r} and {r.objectives[folders[f]].label!r} both "
+                                                         f"name the cell folder {f!r}; make the labels differ in letters or digits")
+        folders[f] = i
     setting_names = [s.name for s in r.settings]
     if r.dataset.rows < r.training.minibatch_size:
         raise _fail(source, "dataset.rows", f"{r.dataset.rows} rows is fewer than one minibatch "

@@ -26,7 +26,6 @@ from __future__ import annotations
 import json
 import logging
 import os
-import re
 import time
 from pathlib import Path
 
@@ -35,7 +34,7 @@ import numpy as np
 from mpo.errors import ConfigError
 from mpo.recipe import apply_overrides, dump_yaml, read_yaml
 
-from .recipe import BenchRecipe, recipe_from_dict, resolved
+from .recipe import BenchRecipe, objective_folder, recipe_from_dict, resolved
 
 log = logging.getLogger("bench_mujoco.runner")
 
@@ -46,11 +45,6 @@ def load_recipe(path, overrides=()) -> BenchRecipe:
     if data.get("kind") != "mujoco":
         raise ConfigError(f"{path}: kind: `mpo bench` runs recipes of kind 'mujoco', this one is {data.get('kind')!r}")
     return recipe_from_dict(data, str(path))
-
-
-def slug(label: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
-    return s or "objective"
 
 
 def _check_existing(run_dir: Path, text: str):
@@ -107,6 +101,16 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     task = get_task(r.task, **r.task_params)
     timing = {"datasets_s": 0.0, "train_s": 0.0, "eval_s": 0.0}
 
+    good, bad = ds.load_agent(r.agents.good), ds.load_agent(r.agents.bad)
+    config = bad[1]
+    for key, (_, cfg, _) in (("good", good), ("bad", bad)):
+        if (cfg.obs_size, cfg.action_size) != (task.obs_size, task.action_size):
+            raise ConfigError(f"{source}: agents.{key}: its policy takes {cfg.obs_size} observations and gives "
+                              f"{cfg.action_size} actions; task {task.name!r} has {task.obs_size} and {task.action_size}")
+    if good[1] != bad[1]:
+        raise ConfigError(f"{source}: agents: good and bad have different policy networks ({good[1]} vs {bad[1]}); "
+                          "offline training starts from one network shape")
+
     # 1. Datasets: one trajectory pool per pool kind (base settings share one), labels per setting.
     t0 = time.time()
     settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
@@ -124,10 +128,6 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     # 2. The dataset's two agents on the evaluation starts (the table's reference rows).
     ev = r.evaluation
     eval_seed = r.seed + 1000  # evaluation starts differ from the dataset's
-    good, bad = ds.load_agent(r.agents.good), ds.load_agent(r.agents.bad)
-    config = bad[1]
-    if good[1] != bad[1]:
-        raise ConfigError(f"agents.good and agents.bad have different policy networks ({good[1]} vs {bad[1]})")
     agents_file = run_dir / "agents.json"
     if ev.reference_agents and not agents_file.exists():
         t0 = time.time()
@@ -146,7 +146,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     results = []
     trained_agents, train_s = 0, 0.0
     for s, i, spec in cells:
-        cdir = run_dir / "cells" / s.name / slug(spec.label)
+        cdir = run_dir / "cells" / s.name / objective_folder(spec.label)
         bar.set_postfix_str(f"{s.name} / {spec.label}")
         if (cdir / "DONE").exists():
             results.append(json.loads((cdir / "returns.json").read_text()))

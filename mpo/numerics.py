@@ -28,8 +28,12 @@ def namespace(*arrays):
 
 
 def softplus(xp, x):
-    """log(1 + e^x), exact for all x: max(x, 0) + log1p(e^-|x|)."""
-    return xp.maximum(x, 0.0) + xp.log1p(xp.exp(-xp.abs(x)))
+    """log(1 + e^x) = logaddexp(x, 0), exact for all x, gradient sigmoid(x) everywhere.
+
+    Not max(x, 0) + log1p(e^-|x|): its value is the same, but JAX splits the gradient of max and of
+    |x| at a tie differently from torch, and in JAX the two halves cancel at x = 0, so a DPO stage
+    that starts at its reference (every margin 0) would get a zero gradient and never move."""
+    return xp.logaddexp(x, 0.0 * x)
 
 
 def logsigmoid(xp, x):

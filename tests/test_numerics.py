@@ -120,3 +120,18 @@ def test_log1mexp_precision():
     expect = np.array([np.log(-np.expm1(x)) if x > -0.69 else np.log1p(-np.exp(x)) for x in clipped])
     np.testing.assert_allclose(got, expect, rtol=1e-12)
     assert got[-1] == 0.0 or abs(got[-1]) < 1e-300
+
+
+def test_softplus_gradient_at_zero_in_every_framework():
+    """d/dx softplus(x) = sigmoid(x) = 1/2 at x = 0 (the tie of max(x, 0) and |x|): DPO at its reference."""
+    import jax
+    import jax.numpy as jnp
+    import torch
+
+    from mpo import numerics as N
+
+    assert float(jax.grad(lambda x: N.softplus(jnp, x))(0.0)) == 0.5
+    assert float(jax.grad(lambda x: -N.logsigmoid(jnp, x))(0.0)) == -0.5
+    x = torch.tensor(0.0, dtype=torch.float64, requires_grad=True)
+    N.softplus(torch, x).backward()
+    assert float(x.grad) == 0.5
