@@ -77,17 +77,18 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
     Every agent meets the same ``episodes`` start states (drawn from ``seed``), so differences
     between agents are not differences of luck in the starts. Returns ``return`` and ``length``
     arrays of shape (agents, episodes)."""
+    from .native import start_states
+
     task = get_task(task)
     n_agents = next(iter(params.values())).shape[0]
     n = n_agents * episodes
+    q0, qd0 = start_states(task, np.random.default_rng([seed, 7]), episodes)  # the same on both engines
+    q, qd = np.tile(q0, (n_agents, 1)), np.tile(qd0, (n_agents, 1))
     if engine == "mujoco":
         from .native import NativeEngine, run_episodes
         from .policy import StackedPolicy
 
         with NativeEngine(task, nthread=nthread) as eng:
-            start = eng.reset(np.random.default_rng([seed, 7]), episodes)
-            q = np.tile(start.qpos, (n_agents, 1))
-            qd = np.tile(start.qvel, (n_agents, 1))
             pol = StackedPolicy(params, config, np.repeat(np.arange(n_agents), episodes), deterministic)
             res = run_episodes(eng, pol, n, np.random.default_rng([seed, 8]), episode_length, start=(q, qd),
                                progress=progress)
@@ -99,9 +100,7 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
 
         env = make_env(task)
         p = {k: jnp.asarray(v) for k, v in params.items()}
-        states = jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(seed), episodes))
-        q0, qd0 = states.pipeline_state.q, states.pipeline_state.qd
-        start = (jnp.tile(q0, (n_agents, 1)), jnp.tile(qd0, (n_agents, 1)))
+        start = (jnp.asarray(q, jnp.float32), jnp.asarray(qd, jnp.float32))
 
         def policy(obs, key):
             o = obs.reshape(n_agents, episodes, -1)

@@ -32,6 +32,17 @@ from .tasks import Task, get_task
 log = logging.getLogger("bench_mujoco.native")
 
 
+def start_states(task: Task, rng: np.random.Generator, n: int, nq: int | None = None, nv: int | None = None):
+    """(qpos, qvel) of n draws from the task's reset distribution, in numpy: the same starts for
+    either engine (the mjx engine takes them through ``reset_to``)."""
+    if nq is None or nv is None:
+        m = task.mj_model()
+        nq, nv = m.nq, m.nv
+    u = rng.uniform(-1.0, 1.0, (n, nq))
+    z = rng.standard_normal((n, nv)) if task.reset_qvel_noise == "normal" else rng.uniform(-1, 1, (n, nv))
+    return task.reset_state(np, u, z)
+
+
 @dataclasses.dataclass
 class NativeState:
     qpos: np.ndarray  # (n, nq)
@@ -83,10 +94,7 @@ class NativeEngine:
 
     def reset(self, rng: np.random.Generator, n: int) -> NativeState:
         """n states from the task's reset distribution (numpy's generator)."""
-        u = rng.uniform(-1.0, 1.0, (n, self.nq))
-        z = rng.standard_normal((n, self.nv)) if self.task.reset_qvel_noise == "normal" else rng.uniform(-1, 1, (n, self.nv))
-        q, qd = self.task.reset_state(np, u, z)
-        return self.state_at(q, qd)
+        return self.state_at(*start_states(self.task, rng, n, self.nq, self.nv))
 
     def state_at(self, qpos, qvel) -> NativeState:
         """States at given qpos/qvel (as after a reset: warm start zero, torso from qpos).
