@@ -46,6 +46,7 @@ class Stage:
     objective: mpo.Objective
     epochs: int
     name: str = ""
+    learning_rate: float | None = None  # None: TrainSettings.learning_rate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -227,7 +228,8 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             ref_params = {**train, **fixed} if si > 0 else start_policy
             ref = reference_logps(ref_params, jdata, config)
         steps_per_epoch = n_rows // settings.minibatch_size
-        epoch_fn = epoch_fn_for(obj, config, settings, n_rows, steps_per_epoch * stage.epochs, ref is not None)
+        st_settings = settings if stage.learning_rate is None else dataclasses.replace(settings, learning_rate=stage.learning_rate)
+        epoch_fn = epoch_fn_for(obj, config, st_settings, n_rows, steps_per_epoch * stage.epochs, ref is not None)
         opt_state = epoch_fn.init_opt(train)
         rows = []
         for e in range(stage.epochs):
@@ -244,6 +246,7 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             if progress is not None:
                 progress(done_epochs)
         history.append({"stage": stage.name or obj.name, "objective": obj.to_dict(), "epochs": stage.epochs,
+                        "learning_rate": st_settings.learning_rate,
                         "steps_per_epoch": steps_per_epoch, "per_epoch": rows})
     final = {k: np.asarray(v) for k, v in {**train, **fixed}.items()}
     return final, {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents)}

@@ -73,10 +73,13 @@ class SettingSpec:
 class StageSpec:
     objective: str  # an objective name ("sft", ...) or "self": the entry's own objective
     epochs: int
+    learning_rate: float | None = None  # default: training.learning_rate
 
     def __post_init__(self):
         if self.epochs < 1:
             raise ConfigError(f"epochs: expected a positive integer, got {self.epochs}")
+        if self.learning_rate is not None and not self.learning_rate > 0:
+            raise ConfigError(f"learning_rate: expected a number > 0 or null, got {self.learning_rate}")
 
 
 @dataclass
@@ -152,7 +155,11 @@ class BenchRecipe:
 
     def stages(self, i: int, setting: str) -> list[tuple["mpo.Objective", int]]:
         """[(objective, epochs), ...] of entry ``i`` in ``setting``."""
-        return _stages(self, i, setting, "<recipe>")
+        return [(obj, ep) for obj, ep, _ in _plan(self, i, setting, "<recipe>")]
+
+    def plan(self, i: int, setting: str) -> list[tuple["mpo.Objective", int, float]]:
+        """[(objective, epochs, learning rate), ...] of entry ``i`` in ``setting``."""
+        return _plan(self, i, setting, "<recipe>")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -194,24 +201,30 @@ def _objective(spec: ObjectiveSpec, setting: str, source: str, where: str) -> "m
         raise _fail(source, f"{where}.name" if msg.startswith("unknown objective") else pwhere, msg) from None
 
 
-def _stages(r: BenchRecipe, i: int, setting: str, source: str) -> list:
+def _plan(r: BenchRecipe, i: int, setting: str, source: str) -> list:
     spec = r.objectives[i]
     own = _objective(spec, setting, source, f"objectives.{i}")
+    lr = r.training.learning_rate
     if spec.stages is not None:
         out = []
         for j, st in enumerate(spec.stages):
+            slr = st.learning_rate if st.learning_rate is not None else lr
             if st.objective == "self":
-                out.append((own, st.epochs))
+                out.append((own, st.epochs, slr))
             else:
                 try:
-                    out.append((mpo.objective(st.objective), st.epochs))
+                    out.append((mpo.objective(st.objective), st.epochs, slr))
                 except ConfigError as e:
                     raise _fail(source, f"objectives.{i}.stages.{j}.objective", f"{e} (or 'self')") from None
         return out
     t = r.training
     if own.two_step and own.name != "sft" and t.sft_epochs > 0:
-        return [(mpo.objective("sft"), t.sft_epochs), (own, t.epochs - t.sft_epochs)]
-    return [(own, t.epochs)]
+        return [(mpo.objective("sft"), t.sft_epochs, lr), (own, t.epochs - t.sft_epochs, lr)]
+    return [(own, t.epochs, lr)]
+
+
+def _stages(r: BenchRecipe, i: int, setting: str, source: str) -> list:
+    return [(obj, ep) for obj, ep, _ in _plan(r, i, setting, source)]
 
 
 def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
@@ -273,9 +286,9 @@ def resolved(r: BenchRecipe, source: str | None = None) -> BenchRecipe:
     objs = []
     for i, spec in enumerate(r.objectives):
         if spec.stages is None:
-            first = _stages(r, i, r.settings[0].name, source or "<recipe>")
-            plan = [StageSpec("self" if j == len(first) - 1 else obj.name, ep)
-                    for j, (obj, ep) in enumerate(first)]
+            first = _plan(r, i, r.settings[0].name, source or "<recipe>")
+            plan = [StageSpec("self" if j == len(first) - 1 else obj.name, ep, lr)
+                    for j, (obj, ep, lr) in enumerate(first)]
             spec = dataclasses.replace(spec, stages=plan)
         objs.append(spec)
     return dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/bench/{name}", objectives=objs)

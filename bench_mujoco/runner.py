@@ -160,7 +160,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         else:
             norm = offline.dataset_normalizer(pool["obs"], pool["length"])
             init = offline.initial_params(config, r.training.agents, "random", r.seed, normalizer=norm)
-        stages = [offline.Stage(obj, ep, f"{j}-{obj.name}") for j, (obj, ep) in enumerate(r.stages(i, s.name))]
+        stages = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr) for j, (obj, ep, lr) in enumerate(r.plan(i, s.name))]
         settings_t = offline.TrainSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
         params, metrics = offline.train_agents(data, stages, config, init, settings_t, seed=r.seed,
                                                where=f"{source or r.name}: cell {s.name} / {spec.label}")
@@ -173,7 +173,8 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         _save_stack(cdir / "params.safetensors", params, config)
         write_json_atomic(cdir / "metrics.json", {**metrics, "train_s": round(dt_train, 2)})
         row = {"setting": s.name, "objective": spec.label, "objective_spec": r.objectives[i].name or r.objectives[i].file,
-               "stages": [{"objective": st.objective.to_dict(), "epochs": st.epochs} for st in stages],
+               "stages": [{"objective": st.objective.to_dict(), "epochs": st.epochs, "learning_rate": st.learning_rate}
+                          for st in stages],
                **_agent_scores(res["return"]), "returns": res["return"].tolist(),
                "lengths": res["length"].tolist(), "train_s": round(dt_train, 2), "eval_s": round(dt_eval, 2)}
         write_json_atomic(cdir / "returns.json", row)

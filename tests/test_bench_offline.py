@@ -283,3 +283,19 @@ def test_a_nan_loss_of_one_agent_names_that_agent():
     msg = str(e.value)
     # IPO's rejected log-ratio is -inf - (-inf) = NaN for agent 1 only
     assert "stage 0 (ipo)" in msg and "agent 1," in msg and "cell c" in msg and "not finite" in msg
+
+
+def test_a_stage_learning_rate_replaces_the_default():
+    from bench_mujoco import offline
+    from bench_mujoco.offline import Stage, TrainSettings
+    from bench_mujoco.policy import init_params
+
+    config = _config()
+    start = _stack([init_params(config, seed=2)])
+    still, m = offline.train_agents(_data(2), [Stage(mpo.objective("sft"), 1, "sft", learning_rate=1e-9)], config,
+                                    start, TrainSettings(learning_rate=1e-2), seed=0)
+    moved, _ = offline.train_agents(_data(2), [Stage(mpo.objective("sft"), 1, "sft")], config, start,
+                                    TrainSettings(learning_rate=1e-2), seed=0)
+    k = "policy/hidden_0/kernel"
+    assert np.abs(still[k] - start[k]).max() < 1e-6 < np.abs(moved[k] - start[k]).max()
+    assert m["stages"][0]["learning_rate"] == 1e-9

@@ -199,9 +199,9 @@ def test_resolved_spells_out_plans_and_defaults(base):
     r = _build(data)
     rr = resolved(r, "recipes/mujoco/my_run.yaml")
     assert rr.name == "my_run" and rr.output_dir == "runs/bench/my_run"
-    assert rr.objectives[0].stages == [StageSpec("self", 12)]
-    assert rr.objectives[1].stages == [StageSpec("sft", 10), StageSpec("self", 2)]
-    assert rr.objectives[2].stages == [StageSpec("self", 12)]
+    assert rr.objectives[0].stages == [StageSpec("self", 12, 1e-3)]
+    assert rr.objectives[1].stages == [StageSpec("sft", 10, 1e-3), StageSpec("self", 2, 1e-3)]
+    assert rr.objectives[2].stages == [StageSpec("self", 12, 1e-3)]
     assert rr.objectives[3].stages == [StageSpec("self", 5)]  # explicit plans are kept
     assert r.objectives[1].stages is None and r.name is None  # the original is not changed
     # the plans mean the same stages
@@ -257,4 +257,15 @@ def test_labels_that_share_a_cell_folder_are_an_error(base):
     data["objectives"].append({"label": "DPO (a)", "name": "dpo"})
     data["objectives"].append({"label": "DPO [a]", "name": "dpo"})
     with pytest.raises(ConfigError, match=r"objectives\.\d\.label: .*cell folder 'DPO-a'"):
+        _build(data)
+
+
+def test_a_stage_can_have_its_own_learning_rate(base):
+    data = copy.deepcopy(base)
+    data["objectives"][1]["stages"] = [{"objective": "sft", "epochs": 10}, {"objective": "self", "epochs": 2,
+                                                                            "learning_rate": 1e-4}]
+    r = _build(data)
+    assert [(o.name, ep, lr) for o, ep, lr in r.plan(1, "base")] == [("sft", 10, 1e-3), ("dpo", 2, 1e-4)]
+    data["objectives"][1]["stages"][1]["learning_rate"] = 0.0
+    with pytest.raises(ConfigError, match=r"objectives\.1\.stages\.1.*learning_rate"):
         _build(data)
