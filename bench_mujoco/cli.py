@@ -49,11 +49,18 @@ def cmd_experts(args) -> int:
     if args.steps:
         settings.num_timesteps = int(args.steps)
     out = args.out or f"runs/experts/{args.label or task.name}"
+    init = None
+    if args.init:
+        from .recipe import find_path
+
+        init = find_path(args.init, ".")  # a folder, or a shipped expert's name (ant_original)
+        if init is None:
+            raise ConfigError(f"--init {args.init}: no such checkpoint folder (nor a shipped expert of that name)")
     man = experts.train_expert(task.name, out, seed=args.seed, settings=settings,
                                max_wall_s=args.max_wall_minutes * 60 if args.max_wall_minutes else None,
                                task_overrides=_parse_sets(args.task_set), eval_episodes=args.episodes,
                                eval_engines=tuple(args.engines), label=args.label,
-                               init=args.init)
+                               init=init)
     print(f"wrote {out}/policy.safetensors and {out}/manifest.json ({man['status']}, {man['steps']} steps)")
     for t, by_engine in (man.get("returns") or {}).items():
         for e, by_mode in by_engine.items():
