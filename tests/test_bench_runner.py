@@ -102,9 +102,9 @@ def test_the_run_writes_every_file(bench):
     assert "run folder: " + str(run) in bench.stdout and "| objective | base | noisy | mixed |" in bench.stdout
     resolved = yaml.safe_load((run / "resolved_recipe.yaml").read_text())
     plans = {o["label"]: o["stages"] for o in resolved["objectives"]}
-    assert plans == {"SFT": [{"objective": "self", "epochs": 2}],
-                     "DPO": [{"objective": "sft", "epochs": 1}, {"objective": "self", "epochs": 1}],
-                     "ORPO": [{"objective": "self", "epochs": 2}], "TA-MPO": [{"objective": "self", "epochs": 2}]}
+    assert plans == {"SFT": [{"objective": "self", "epochs": 2, "learning_rate": 0.001}],
+                     "DPO": [{"objective": "sft", "epochs": 1, "learning_rate": 0.001}, {"objective": "self", "epochs": 1, "learning_rate": 0.001}],
+                     "ORPO": [{"objective": "self", "epochs": 2, "learning_rate": 0.001}], "TA-MPO": [{"objective": "self", "epochs": 2, "learning_rate": 0.001}]}
 
 
 def test_datasets_and_dataset_agents(bench):
@@ -220,7 +220,8 @@ def test_dry_run_prints_the_resolved_recipe(bench, capsys):
     out = capsys.readouterr().out
     assert out == (bench.run / "resolved_recipe.yaml").read_text()
     doc = yaml.safe_load(out)
-    assert doc["objectives"][1]["stages"] == [{"objective": "sft", "epochs": 1}, {"objective": "self", "epochs": 1}]
+    assert doc["objectives"][1]["stages"] == \
+        [{"objective": "sft", "epochs": 1, "learning_rate": 0.001}, {"objective": "self", "epochs": 1, "learning_rate": 0.001}]
     assert doc["output_dir"] == str(bench.run) and doc["training"]["learning_rate"] == 1e-3
     # overrides show in a dry run, and nothing is refused or written
     assert main(["bench", "run", str(bench.path), "training.agents=3", "--dry-run"]) == 0
