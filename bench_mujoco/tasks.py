@@ -109,7 +109,8 @@ class Task:
         return _init_qpos(self.asset)
 
     def to_dict(self) -> dict:
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        """JSON-safe: infinite bounds (Hopper's healthy z has no upper one) become "inf" / "-inf"."""
+        d = {f.name: _json_safe(getattr(self, f.name)) for f in dataclasses.fields(self)}
         d["options"] = dict(self.options)
         return d
 
@@ -259,9 +260,25 @@ def get_task(name: str | Task, **overrides: Any) -> Task:
     return task
 
 
+def _json_safe(v):
+    if isinstance(v, float) and np.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    if isinstance(v, (tuple, list)):
+        return type(v)(_json_safe(x) for x in v)
+    return v
+
+
+def _from_json(v):
+    if v in ("inf", "-inf"):
+        return float(v)
+    if isinstance(v, (tuple, list)):
+        return type(v)(_from_json(x) for x in v)
+    return v
+
+
 def task_from_dict(d: Mapping) -> Task:
     """Inverse of ``Task.to_dict`` (as stored in manifests)."""
-    d = dict(d)
+    d = {k: _from_json(v) for k, v in d.items()}
     name = d.pop("name")
     base = get_task(name)
     d.pop("asset", None), d.pop("obs_size", None), d.pop("action_size", None)

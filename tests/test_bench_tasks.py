@@ -148,3 +148,15 @@ def test_run_episodes_masks_after_termination():
         assert (res["reward"][L:, i] == 0).all()
         assert res["return"][i] == pytest.approx(res["reward"][:L, i].sum())
     assert res["obs"].shape == (201, 4, 11)
+
+
+@pytest.mark.parametrize("name", ["ant", "tla", "hopper"])
+def test_task_definitions_are_strict_json_and_round_trip(name):
+    """Manifests are written with allow_nan=False: Hopper's unbounded healthy z must not be inf there."""
+    import json
+
+    from bench_mujoco.tasks import get_task, task_from_dict
+
+    t = get_task(name)
+    text = json.dumps(t.to_dict(), allow_nan=False)
+    assert task_from_dict(json.loads(text)) == t
