@@ -111,6 +111,10 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     for key, style in (("good", "--"), ("bad", ":")):
         if key in agents:
             ax.axhline(agents[key]["mean"], color="k", ls=style, lw=1, label=f"{names[key]} ({agents[key]['mean']:.0f})")
+    tops = [agents[k]["mean"] for k in ("good", "bad") if k in agents]
+    if tops:  # room above the agents' lines
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(lo, max(hi, max(tops) + 0.06 * (max(tops) - lo)))
     ax.set_xticks(x, settings)
     ax.set_ylabel(f"return on {task}")
     ax.set_title(f"{task}: offline preference optimisation, mean ± SE over agents")
