@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from mpo.errors import ConfigError
+from mpo.provenance import check_same_recipe
 from mpo.recipe import apply_overrides, dump_yaml, read_yaml
 
 from .recipe import BenchRecipe, objective_folder, recipe_from_dict, resolved
@@ -45,17 +46,6 @@ def load_recipe(path, overrides=()) -> BenchRecipe:
     if data.get("kind") != "mujoco":
         raise ConfigError(f"{path}: kind: `mpo bench` runs recipes of kind 'mujoco', this one is {data.get('kind')!r}")
     return recipe_from_dict(data, str(path))
-
-
-def _check_existing(run_dir: Path, text: str):
-    prev = run_dir / "resolved_recipe.yaml"
-    if prev.exists() and prev.read_text() != text:
-        import difflib
-
-        diff = [d for d in difflib.unified_diff(prev.read_text().splitlines(), text.splitlines(), lineterm="", n=0)
-                if d[:1] in "+-" and not d.startswith(("+++", "---"))]
-        raise ConfigError(f"{run_dir} holds a run of a different recipe ({'; '.join(diff[:4])}). Resume it with the "
-                          f"same recipe, or write into another folder (output_dir=...)")
 
 
 def _write_text_atomic(path: Path, text: str):
@@ -80,7 +70,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     r = resolved(recipe, source)
     run_dir = Path(r.output_dir)
     text = dump_yaml(r)
-    _check_existing(run_dir, text)
+    check_same_recipe(run_dir, text)
     if (run_dir / "DONE").exists():
         log.info("%s is complete already (remove it or choose another output_dir to run again)", run_dir)
         return run_dir

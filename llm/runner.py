@@ -27,7 +27,7 @@ import shutil
 from pathlib import Path
 
 from mpo.errors import ConfigError, nearest
-from mpo.provenance import run_info, write_json_atomic
+from mpo.provenance import check_same_recipe, run_info, write_json_atomic
 from mpo.recipe import dump_yaml
 
 from .recipe import LLMRecipe, load_recipe, resolved
@@ -159,18 +159,6 @@ def dpo_config(r: LLMRecipe, i: int, stage_dir: Path, has_eval: bool):
 # ---------------------------------------------------------------------------------------------------
 
 
-def _check_existing(run_dir: Path, text: str):
-    prev = run_dir / "resolved_recipe.yaml"
-    if prev.exists() and prev.read_text() != text:
-        import difflib
-
-        diff = [d for d in difflib.unified_diff(prev.read_text().splitlines(), text.splitlines(), lineterm="", n=0)
-                if d[:1] in "+-" and not d.startswith(("+++", "---"))]
-        raise ConfigError(
-            f"{run_dir} holds a run of a different recipe ({'; '.join(diff[:4])}). Resume it with the same recipe, or "
-            f"train into another folder (output_dir=...)")
-
-
 def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), source: str | None = None,
           callbacks: list = ()) -> Path:
     """Run every stage of ``recipe`` (a validated recipe or a recipe file); returns the run folder."""
@@ -188,10 +176,10 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     from transformers import set_seed
 
     if (run_dir / "DONE").exists():
-        _check_existing(run_dir, text)
+        check_same_recipe(run_dir, text)
         log.info("%s is complete already (remove it or choose another output_dir to train again)", run_dir)
         return run_dir
-    _check_existing(run_dir, text)
+    check_same_recipe(run_dir, text)
 
     from .data import build_data, is_conversational_dataset
     from .model import load_model, load_tokenizer, lora_config, model_record

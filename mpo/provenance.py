@@ -65,3 +65,20 @@ def write_json_atomic(path, doc: Mapping[str, Any]) -> Path:
         Path(tmp).unlink(missing_ok=True)
         raise
     return path
+
+
+def check_same_recipe(run_dir, text: str) -> None:
+    """Refuse to resume a run folder that holds a different recipe: ``run_dir/resolved_recipe.yaml``
+    must equal ``text`` (the resolved recipe about to run) if it exists. The error names the folder
+    and the first differing lines."""
+    import difflib
+
+    from .errors import ConfigError
+
+    run_dir = Path(run_dir)
+    prev = run_dir / "resolved_recipe.yaml"
+    if prev.exists() and prev.read_text() != text:
+        diff = [d for d in difflib.unified_diff(prev.read_text().splitlines(), text.splitlines(), lineterm="", n=0)
+                if d[:1] in "+-" and not d.startswith(("+++", "---"))]
+        raise ConfigError(f"{run_dir} holds a run of a different recipe ({'; '.join(diff[:4])}). Resume it with the "
+                          f"same recipe, or write into another folder (output_dir=...)")

@@ -49,3 +49,24 @@ SAMPLE_HP = {
     "fdpo": {"beta": 0.3}, "mpo_2s": {"beta": 0.2, "phi_inv": {"name": "tsallis", "q": 1.5}},
     "mpo_1s": {"lam": 0.5, "phi_inv": "sinh"}, "ta_mpo": {"beta": 0.5, "gamma": 0.2, "schedule": "sigmoid"},
 }
+
+
+@pytest.fixture(scope="module")
+def jax_compilation_cache(tmp_path_factory):
+    """JAX's persistent compilation cache in a temporary folder for one test module, then as it was:
+    modules that compile the same programs many times (the bench's training stages) reuse them.
+    Use with ``pytestmark = pytest.mark.usefixtures("jax_compilation_cache")``."""
+    import jax
+    from jax._src import compilation_cache
+
+    keys = ("jax_compilation_cache_dir", "jax_persistent_cache_min_compile_time_secs",
+            "jax_persistent_cache_min_entry_size_bytes")
+    old = {k: getattr(jax.config, k) for k in keys}
+    compilation_cache.reset_cache()
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("jax_cache")))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", -1)
+    yield
+    for k, v in old.items():
+        jax.config.update(k, v)
+    compilation_cache.reset_cache()
