@@ -134,7 +134,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     cells = [(s, i, spec) for s in settings for i, spec in enumerate(r.objectives)]
     bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
     results = []
-    trained_agents, train_s = 0, 0.0
+    trained_agents = 0
     for s, i, spec in cells:
         cdir = run_dir / "cells" / s.name / objective_folder(spec.label)
         bar.set_postfix_str(f"{s.name} / {spec.label}")
@@ -177,7 +177,6 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         (cdir / "DONE").write_text("ok\n")
         results.append(row)
         trained_agents += r.training.agents
-        train_s += dt_train
         timing["train_s"] += dt_train
         timing["eval_s"] += dt_eval
         log.info("%s / %s: %.0f +- %s over %d agents (train %.0f s, eval %.0f s)", s.name, spec.label, row["mean"],
@@ -188,8 +187,8 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     # 4. Results, table, plot; DONE last.
     agents = json.loads(agents_file.read_text()) if agents_file.exists() else {}
     timing = {k: round(v, 1) for k, v in timing.items()}
-    if trained_agents:
-        timing["agents_trained_per_minute"] = round(trained_agents / (train_s / 60.0), 2)
+    if trained_agents:  # of the cells trained in this session (resumed cells are read back)
+        timing["agents_trained_per_minute"] = round(trained_agents / (timing["train_s"] / 60.0), 2)
     write_json_atomic(run_dir / "results.json", {"task": r.task, "settings": [s.name for s in settings],
                                                  "objectives": [o.label for o in r.objectives], "cells": results,
                                                  "agents": agents, "timing_this_session": timing})
