@@ -186,9 +186,9 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
 
     # 4. Results, table, plot; DONE last.
     agents = json.loads(agents_file.read_text()) if agents_file.exists() else {}
-    timing = {k: round(v, 1) for k, v in timing.items()}
-    if trained_agents:  # of the cells trained in this session (resumed cells are read back)
-        timing["agents_trained_per_minute"] = round(trained_agents / (timing["train_s"] / 60.0), 2)
+    if trained_agents and timing["train_s"] > 0:  # cells trained in this session (resumed ones are read back)
+        timing["agents_trained_per_minute"] = trained_agents / (timing["train_s"] / 60.0)
+    timing = {k: round(v, 2) for k, v in timing.items()}
     write_json_atomic(run_dir / "results.json", {"task": r.task, "settings": [s.name for s in settings],
                                                  "objectives": [o.label for o in r.objectives], "cells": results,
                                                  "agents": agents, "timing_this_session": timing})
