@@ -100,18 +100,11 @@ def cmd_run(args) -> int:
 
 
 def cmd_dataset(args) -> int:
-    from . import dataset as ds
-    from .runner import load_recipe
-
-    r = load_recipe(args.recipe, args.overrides)
-    settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
+    from .runner import build_datasets, load_recipe
     from .tasks import get_task
 
-    task = get_task(r.task, **r.task_params)
-    for pool in dict.fromkeys(s.pool for s in settings):
-        folder = ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
-                               r.dataset.trajectory_length, r.seed, [s for s in settings if s.pool == pool],
-                               r.dataset.judge_temperature, nthread=r.nthread)
+    r = load_recipe(args.recipe, args.overrides)
+    for pool, folder in build_datasets(r, get_task(r.task, **r.task_params)).items():
         doc = json.loads((folder / "dataset.json").read_text())
         print(f"{pool}: {folder}")
         print(f"  returns: good {doc['returns']['good']}, bad {doc['returns']['bad']}")

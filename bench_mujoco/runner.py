@@ -33,19 +33,28 @@ import numpy as np
 
 from mpo.errors import ConfigError
 from mpo.provenance import check_same_recipe
-from mpo.recipe import apply_overrides, dump_yaml, read_yaml
+from mpo.recipe import dump_yaml, load
 
-from .recipe import BenchRecipe, objective_folder, recipe_from_dict, resolved
+from .recipe import BenchRecipe, objective_folder, resolved
 
 log = logging.getLogger("bench_mujoco.runner")
 
 
 def load_recipe(path, overrides=()) -> BenchRecipe:
-    path = Path(path)
-    data = apply_overrides(read_yaml(path), list(overrides), source=f"{path} (overrides)")
-    if data.get("kind") != "mujoco":
-        raise ConfigError(f"{path}: kind: `mpo bench` runs recipes of kind 'mujoco', this one is {data.get('kind')!r}")
-    return recipe_from_dict(data, str(path))
+    """Read, override and validate a ``kind: mujoco`` recipe file (``mpo.recipe.load``)."""
+    return load(path, list(overrides), kind="mujoco")
+
+
+def build_datasets(r: BenchRecipe, task) -> dict:
+    """{pool: folder} for the recipe's settings, generated or found in the cache (base and noisy
+    settings share the base pool)."""
+    from . import dataset as ds
+
+    settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
+    return {pool: ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
+                                r.dataset.trajectory_length, r.seed, [s for s in settings if s.pool == pool],
+                                r.dataset.judge_temperature, nthread=r.nthread)
+            for pool in dict.fromkeys(s.pool for s in settings)}
 
 
 def _write_text_atomic(path: Path, text: str):
@@ -104,11 +113,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     # 1. Datasets: one trajectory pool per pool kind (base settings share one), labels per setting.
     t0 = time.time()
     settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
-    pools = {}
-    for pool in dict.fromkeys(s.pool for s in settings):
-        pools[pool] = ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
-                                    r.dataset.trajectory_length, r.seed, [s for s in settings if s.pool == pool],
-                                    r.dataset.judge_temperature, nthread=r.nthread)
+    pools = build_datasets(r, task)
     timing["datasets_s"] = round(time.time() - t0, 1)
     write_json_atomic(run_dir / "datasets.json", {
         s.name: {"folder": str(pools[s.pool]), "labels": ds.labels_name(s, r.dataset.judge_temperature),
