@@ -5,6 +5,7 @@
     mpo demo [--out DIR]                            the quick-start job (see README)
     mpo validate RECIPE...                          check recipes of any kind without running them
     mpo bench RECIPE [key=value ...]                a MuJoCo bench comparison (``mpo bench run``)
+    mpo rl RECIPE [key=value ...]                   the RL companion's checks (``mpo.rl``)
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from .provenance import run_info, write_json_atomic
 
 log = logging.getLogger("mpo")
 
-FRONT_ENDS = ("llm.cli", "eval.cli", "bench_mujoco.cli")
+FRONT_ENDS = ("llm.cli", "eval.cli", "bench_mujoco.cli", "mpo.rl.cli")
 
 
 def parse_overrides(items: list[str]) -> dict:

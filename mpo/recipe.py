@@ -32,6 +32,7 @@ from .errors import ConfigError, nearest
 KINDS: dict[str, str] = {
     "llm": "llm.recipe:recipe_from_dict",
     "mujoco": "bench_mujoco.recipe:recipe_from_dict",
+    "rl": "mpo.rl.recipe:recipe_from_dict",
 }
 
 
