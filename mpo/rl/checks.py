@@ -149,11 +149,13 @@ def gap(mdp: NetworkedMDP, radii, iterations: int, eta: float, w_radius: float, 
                                             value_of=lambda th: dnpg.exact_value(model, pc, th), progress=progress)
             row["sampled_gap"] = [v_star - c["value"] for c in scurve]
             row["sampled_timing"] = timing
+        # (11)'s localization term at the beta best for its Q part; the V part needs the final policy's xi
         q_term, beta = decay_bound(mdp, r)
         xi = policy_xi(model, pc, theta, beta) if math.isfinite(beta) else math.inf
         v_term = decay_bound(mdp, r, xi=xi, which="v", betas=[beta])[0] if math.isfinite(beta) else math.inf
-        row.update({"final_exact_gap": row["exact_gap"][-1], "localization_term": (q_term + v_term) / (1 - mdp.gamma),
-                    "localization_beta": beta})
+        row.update({"final_exact_gap": row["exact_gap"][-1], "localization_beta": beta, "policy_xi": xi,
+                    "localization_q_part": q_term / (1 - mdp.gamma), "localization_v_part": v_term / (1 - mdp.gamma),
+                    "localization_term": (q_term + v_term) / (1 - mdp.gamma)})
         if sampled_iterations:
             row["final_sampled_gap"] = row["sampled_gap"][-1]
         rows.append(row)
@@ -196,10 +198,12 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
         build = time.perf_counter() - t0
         theta = dnpg.uniform_parameters(mdp, pc)
         times = []
-        for _ in range(max(iterations, 1)):
+        for _ in range(iterations):
             t0 = time.perf_counter()
             theta, _ = dnpg.exact_iteration(model, pc, theta, eta, w_radius, centralized=True)
             times.append(time.perf_counter() - t0)
+            if progress:
+                progress(1)
         per = float(np.median(times))
         rows.append({"method": "centralized (exact)", "agents": k, "model_build_s": build, "per_iteration_s": per,
                      "per_agent_s": per / k})
@@ -214,7 +218,7 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
             rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n,
                          "skipped": f"a smaller K took > {max_seconds} s"})
             continue
-        _, _, t = run_sampled(mdp, pc, 2, eta, w_radius, n, seed, centralized=True)
+        _, _, t = run_sampled(mdp, pc, 2, eta, w_radius, n, seed, centralized=True, progress=progress)
         rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n, **t,
                      "per_agent_s": t["per_iteration_s"] / k})
         too_slow = t["per_iteration_s"] > max_seconds

@@ -51,13 +51,16 @@ def tables(recipe, results: dict) -> str:
         sampled = any("final_sampled_gap" in row for row in d["rows"])
         out += ["## Theorem 5.1: optimality gap against the radius r", "",
                 f"V*(mu) = {d['optimal_value']:.6f}.", "",
-                "| r | gap, exact advantages | " + ("gap, sampled advantages | " if sampled else "")
-                + "localization term (c psi^(r+1) + c' phi^(r+1)) / (1 - gamma) |",
-                "|---|---|" + ("---|" if sampled else "") + "---|"]
+                "| r | gap, exact advantages | " + (f"gap, sampled advantages (N = {d.get('samples')}) | " if sampled else "")
+                + "c psi^(r+1) / (1 - gamma) | xi of the final policy | c' phi^(r+1) / (1 - gamma) |",
+                "|---|---|" + ("---|" if sampled else "") + "---|---|---|"]
         for row in d["rows"]:
             out.append(f"| {row['radius']} | {_num(row['final_exact_gap'])} | "
                        + (f"{_num(row.get('final_sampled_gap'))} | " if sampled else "")
-                       + f"{_num(row['localization_term'])} |")
+                       + f"{_num(row['localization_q_part'])} | {_num(row['policy_xi'])} | "
+                         f"{_num(row['localization_v_part'])} |")
+        out += ["", "The localization term of (11) is the sum of the last two columns (inf where gamma (rho + xi) >= 1, "
+                    "Proposition 4.6's condition for V)."]
         out.append("")
     if "scaling" in results:
         d = results["scaling"]
@@ -118,7 +121,7 @@ def plots(run_dir: Path, results: dict) -> list[Path]:
         if all("final_sampled_gap" in row for row in d["rows"]):
             a2.plot(radii, [max(abs(_f(row["final_sampled_gap"])), 1e-12) for row in d["rows"]], "s:",
                     label="|final gap|, sampled")
-        a2.plot(radii, [_f(row["localization_term"]) for row in d["rows"]], "k--", label="localization term of (11)")
+        a2.plot(radii, [_f(row["localization_q_part"]) for row in d["rows"]], "k--", label="c psi^(r+1) / (1 - gamma)")
         a2.set_yscale("log")
         a2.set_xlabel("radius r")
         a2.set_title("Final gap against r")

@@ -123,7 +123,8 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
                              r.seed, a.alphas, progress=bar.update)
             out["samples"] = a.samples
         else:
-            bar = tqdm(total=spec.iterations * len(spec.agents), desc="scaling: seconds per iteration", unit="it")
+            bar = tqdm(total=spec.iterations * (len(spec.agents) + len(spec.exact_agents)) + 2 * len(spec.centralized_agents),
+                       desc="scaling: seconds per iteration", unit="it")
             out = checks.scaling(lambda k: make_network(r.network, k), spec.agents, spec.radius, spec.iterations,
                                  spec.samples, a.eta, w_radius, r.seed, spec.exact_agents, spec.centralized_agents,
                                  spec.max_seconds, _cut(a.alphas, spec.radius), progress=bar.update)
