@@ -23,9 +23,9 @@ log = logging.getLogger("bench_mujoco.cli")
 
 
 def _parse_sets(items):
-    from mpo.cli import parse_overrides
+    from mpo.recipe import parse_key_values
 
-    return parse_overrides(items or [])
+    return dict(parse_key_values(items, "--set"))
 
 
 def cmd_experts(args) -> int:
@@ -83,11 +83,11 @@ def cmd_run(args) -> int:
 
     recipe = load_recipe(args.recipe, args.overrides)  # validated before anything heavy loads
     if args.dry_run:
-        from mpo.recipe import dump_yaml
+        from mpo.recipe import print_resolved
 
         from .recipe import resolved
 
-        print(dump_yaml(resolved(recipe, args.recipe)), end="")
+        print_resolved(resolved(recipe, args.recipe))
         return 0
     from .runner import run
 
@@ -123,6 +123,17 @@ def cmd_tasks(args) -> int:
 
 
 SUBCOMMANDS = ("run", "dataset", "experts", "evaluate", "tasks")
+
+
+def expand_argv(argv: list[str]) -> list[str]:
+    """``mpo bench RECIPE ...`` is ``mpo bench run RECIPE ...`` (the contract's short form)."""
+    argv = list(argv)
+    i = next((k for k, a in enumerate(argv) if not a.startswith("-")), None)
+    if i is not None and argv[i] == "bench" and i + 1 < len(argv):
+        nxt = argv[i + 1]
+        if not nxt.startswith("-") and nxt not in SUBCOMMANDS:
+            argv.insert(i + 1, "run")
+    return argv
 
 
 def register(sub) -> None:

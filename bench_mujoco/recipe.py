@@ -21,14 +21,11 @@ from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import mpo
-from mpo.errors import ConfigError, MPOError, nearest
-from mpo.recipe import build
+from mpo import recipe as core
+from mpo.errors import ConfigError, nearest
+from mpo.recipe import ObjectiveSpec, build, fail
 
 EXPERTS_DIR = Path(__file__).resolve().parent / "experts"
-
-
-def _fail(source: str, where: str, message: str) -> ConfigError:
-    return ConfigError(f"{source}: {where}: {message}")
 
 
 @dataclass
@@ -38,7 +35,7 @@ class AgentsSpec:
 
 
 @dataclass
-class DatasetSpec:
+class TrajectoryDataSpec:
     rows: int = 1280
     trajectory_length: int = 1000
     judge_temperature: float = 10.0
@@ -61,7 +58,7 @@ class SettingSpec:
     flip: float = 0.0  # noisy: probability of flipping each label
 
     def __post_init__(self):
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.name):
+        if not core.SAFE_NAME.fullmatch(self.name) or ".." in self.name:
             raise ConfigError(f"name: letters, digits, '_', '.' or '-' (it names a folder), got {self.name!r}")
         if self.kind == "noisy" and not 0.0 < self.flip < 1.0:
             raise ConfigError(f"flip: a noisy setting needs a flip probability in (0, 1), got {self.flip}")
@@ -70,8 +67,8 @@ class SettingSpec:
 
 
 @dataclass
-class StageSpec:
-    objective: str  # an objective name ("sft", ...) or "self": the entry's own objective
+class RowStageSpec:
+    objective: str  # an objective name ("sft", ...) or "self": the row's own objective
     epochs: int
     learning_rate: float | None = None  # default: training.learning_rate
 
@@ -82,25 +79,22 @@ class StageSpec:
             raise ConfigError(f"learning_rate: expected a number > 0 or null, got {self.learning_rate}")
 
 
-@dataclass
-class ObjectiveSpec:
+@dataclass(kw_only=True)
+class RowSpec(ObjectiveSpec):
+    """A table row: an objective (``name`` or ``file``, ``params``) with its label and stage plan."""
+
     label: str  # the table row, e.g. "DPO" or "TA-MPO (t^2)"
-    name: str | None = None  # an mpo objective (`mpo objectives`)
-    file: str | None = None  # or an objective file (a discovered objective)
-    params: dict[str, Any] = field(default_factory=dict)
     setting_params: dict[str, dict[str, Any]] = field(default_factory=dict)  # per-setting overrides
-    stages: list[StageSpec] | None = None
+    stages: list[RowStageSpec] | None = None
 
     def __post_init__(self):
-        if (self.name is None) == (self.file is None):
-            raise ConfigError("expected exactly one of 'name' (an objective, see `mpo objectives`) or 'file' "
-                              "(an objective file)")
+        super().__post_init__()
         if not re.fullmatch(r"[^/\\\n]{1,80}", self.label):
             raise ConfigError(f"label: 1-80 characters without '/', got {self.label!r}")
 
 
 @dataclass
-class TrainingSpec:
+class OfflineTrainingSpec:
     epochs: int = 12
     sft_epochs: int = 10  # SFT epochs before a two-step objective (the rest of `epochs` are its own)
     minibatch_size: int = 2
@@ -140,10 +134,10 @@ class BenchRecipe:
     task: Literal["tla", "hopper"]
     task_params: dict[str, Any] = field(default_factory=dict)  # e.g. {leg_penalty: 16.0}
     agents: AgentsSpec
-    dataset: DatasetSpec = field(default_factory=DatasetSpec)
+    dataset: TrajectoryDataSpec = field(default_factory=TrajectoryDataSpec)
     settings: list[SettingSpec]
-    objectives: list[ObjectiveSpec]
-    training: TrainingSpec = field(default_factory=TrainingSpec)
+    objectives: list[RowSpec]
+    training: OfflineTrainingSpec = field(default_factory=OfflineTrainingSpec)
     evaluation: EvaluationSpec = field(default_factory=EvaluationSpec)
     output_dir: str | None = None
     nthread: int | None = None  # simulation threads (default: all cores)
@@ -166,14 +160,8 @@ class BenchRecipe:
 
 
 def find_path(p: str, source: str) -> Path | None:
-    """A relative path is tried against the current folder, the recipe's folder and the shipped experts."""
-    cand = Path(p).expanduser()
-    if cand.is_absolute():
-        return cand if cand.exists() else None
-    for base in (Path.cwd(), Path(source).parent, EXPERTS_DIR):
-        if (base / cand).exists():
-            return (base / cand).resolve()
-    return None
+    """A path relative to the current folder, the recipe's folder or the shipped experts (``ant_original``)."""
+    return core.find_path(p, source, also=(EXPERTS_DIR,))
 
 
 def objective_folder(label: str) -> str:
@@ -182,23 +170,10 @@ def objective_folder(label: str) -> str:
     return s or "objective"
 
 
-def _objective(spec: ObjectiveSpec, setting: str, source: str, where: str) -> "mpo.Objective":
+def _objective(spec: RowSpec, setting: str, source: str, where: str) -> "mpo.Objective":
     params = {**spec.params, **spec.setting_params.get(setting, {})}
     pwhere = f"{where}.setting_params.{setting}" if setting in spec.setting_params else f"{where}.params"
-    if spec.file is not None:
-        found = find_path(spec.file, source)
-        if found is None or not found.is_file():
-            raise _fail(source, f"{where}.file", f"no such objective file {spec.file!r}")
-        try:
-            obj = mpo.load_objective(found)
-            return obj.replace(**params) if params else obj
-        except MPOError as e:
-            raise _fail(source, pwhere, str(e)) from None
-    try:
-        return mpo.Objective(spec.name, params)
-    except ConfigError as e:
-        msg = str(e)
-        raise _fail(source, f"{where}.name" if msg.startswith("unknown objective") else pwhere, msg) from None
+    return core.objective_from_spec(spec, source, where, params, pwhere)
 
 
 def _plan(r: BenchRecipe, i: int, setting: str, source: str) -> list:
@@ -215,7 +190,7 @@ def _plan(r: BenchRecipe, i: int, setting: str, source: str) -> list:
                 try:
                     out.append((mpo.objective(st.objective), st.epochs, slr))
                 except ConfigError as e:
-                    raise _fail(source, f"objectives.{i}.stages.{j}.objective", f"{e} (or 'self')") from None
+                    raise fail(source, f"objectives.{i}.stages.{j}.objective", f"{e} (or 'self')") from None
         return out
     t = r.training
     if own.two_step and own.name != "sft" and t.sft_epochs > 0:
@@ -230,50 +205,52 @@ def _stages(r: BenchRecipe, i: int, setting: str, source: str) -> list:
 def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
     """The validated recipe, or a ConfigError naming file, key path, what was expected, nearest key."""
     r = build(BenchRecipe, data, source)
+    if r.name is not None:
+        core.check_folder_name(r.name, source, "name")
     from .tasks import get_task
 
     try:
         get_task(r.task, **r.task_params)
     except ConfigError as e:
-        raise _fail(source, "task_params", str(e)) from None
+        raise fail(source, "task_params", str(e)) from None
     for key in ("good", "bad"):
         p = getattr(r.agents, key)
         found = find_path(p, source)
         if found is None or not (found / "policy.safetensors").is_file():
-            raise _fail(source, f"agents.{key}", f"no checkpoint folder {p!r} (a folder with policy.safetensors; "
+            raise fail(source, f"agents.{key}", f"no checkpoint folder {p!r} (a folder with policy.safetensors; "
                                                  f"looked in the current folder, {Path(source).parent} and "
                                                  f"{EXPERTS_DIR}; train one with `mpo bench experts`)")
         setattr(r.agents, key, str(found))
     if not r.settings:
-        raise _fail(source, "settings", "expected at least one setting, e.g. [{name: base, kind: base}]")
+        raise fail(source, "settings", "expected at least one setting, e.g. [{name: base, kind: base}]")
     if not r.objectives:
-        raise _fail(source, "objectives", "expected at least one objective, e.g. [{label: DPO, name: dpo}]")
+        raise fail(source, "objectives", "expected at least one objective, e.g. [{label: DPO, name: dpo}]")
     for what, items, key in (("setting", r.settings, "name"), ("objective", r.objectives, "label")):
         names = [getattr(x, key) for x in items]
         for i, n in enumerate(names):
             if names.index(n) != i:
-                raise _fail(source, f"{what}s.{i}.{key}", f"{n!r} is used twice; {what} {key}s must differ")
+                raise fail(source, f"{what}s.{i}.{key}", f"{n!r} is used twice; {what} {key}s must differ")
     folders = {}
     for i, o in enumerate(r.objectives):
         f = objective_folder(o.label)
         if f in folders:
-            raise _fail(source, f"objectives.{i}.label", f"{o.label!r} and {r.objectives[folders[f]].label!r} both "
+            raise fail(source, f"objectives.{i}.label", f"{o.label!r} and {r.objectives[folders[f]].label!r} both "
                                                          f"name the cell folder {f!r}; make the labels differ in letters or digits")
         folders[f] = i
     setting_names = [s.name for s in r.settings]
     if r.dataset.rows < r.training.minibatch_size:
-        raise _fail(source, "dataset.rows", f"{r.dataset.rows} rows is fewer than one minibatch "
+        raise fail(source, "dataset.rows", f"{r.dataset.rows} rows is fewer than one minibatch "
                                             f"(training.minibatch_size = {r.training.minibatch_size})")
     for i, spec in enumerate(r.objectives):
         for s in spec.setting_params:
             if s not in setting_names:
-                raise _fail(source, f"objectives.{i}.setting_params.{s}",
+                raise fail(source, f"objectives.{i}.setting_params.{s}",
                             f"no such setting; settings are {', '.join(setting_names)}.{nearest(s, setting_names)}")
         for s in setting_names:
             stages = _stages(r, i, s, source)
             for j, (obj, _) in enumerate(stages):
                 if obj.needs_reference and j == 0 and r.training.init == "random":
-                    raise _fail(source, f"objectives.{i}",
+                    raise fail(source, f"objectives.{i}",
                                 f"{obj.name!r} needs a reference policy, but agents start from random "
                                 "initialisation: give it an SFT stage first (its reference is then the SFT policy)")
     return r
@@ -281,13 +258,12 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
 
 def resolved(r: BenchRecipe, source: str | None = None) -> BenchRecipe:
     """A copy with the defaults a run fills in: name, output_dir, explicit stage plans."""
-    stem = Path(source).stem if source else "bench"
-    name = r.name or stem
+    name = core.default_name(r.name, source, "bench")
     objs = []
     for i, spec in enumerate(r.objectives):
         if spec.stages is None:
             first = _plan(r, i, r.settings[0].name, source or "<recipe>")
-            plan = [StageSpec("self" if j == len(first) - 1 else obj.name, ep, lr)
+            plan = [RowStageSpec("self" if j == len(first) - 1 else obj.name, ep, lr)
                     for j, (obj, ep, lr) in enumerate(first)]
             spec = dataclasses.replace(spec, stages=plan)
         objs.append(spec)

@@ -5,9 +5,8 @@ A recipe is YAML with ``kind: llm``. ``recipe_from_dict(data, source)`` (what ``
 naming the file, the key path, what was expected and the nearest valid key. Every key is documented
 in docs/llm.md.
 
-``base:`` names one recipe file or a list of them (paths relative to the recipe's folder) whose keys
-are merged under this file's: mappings merge key by key, everything else (lists included) is
-replaced. Bases may have bases of their own. The resolved recipe a run writes has no ``base:``.
+Loading (read, ``base:`` inheritance, overrides, then this module's validation) is ``mpo.recipe.load``,
+the same for every kind. The resolved recipe a run writes has no ``base:``.
 
 Importing this module imports numpy, PyYAML and ``mpo`` only: validating a recipe is fast and never
 loads torch, transformers or TRL.
@@ -15,16 +14,15 @@ loads torch, transformers or TRL.
 
 from __future__ import annotations
 
-import copy
 import dataclasses
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import mpo
-from mpo.errors import ConfigError, MPOError, nearest
-from mpo.recipe import apply_overrides, build, read_yaml, to_dict
+from mpo.errors import ConfigError, nearest
+from mpo.recipe import (SAFE_NAME, ObjectiveSpec, build, check_folder_name, default_name, fail, find_path, load,
+                        objective_from_spec, to_dict)
 
 # Chat templates by name, for base models whose tokenizer has none. Written for this project.
 CHAT_TEMPLATES = {
@@ -43,10 +41,6 @@ CHAT_TEMPLATES = {
 }
 
 LOCAL_DATA_SUFFIXES = (".json", ".jsonl", ".parquet", ".csv", ".arrow")
-
-
-def _fail(source: str, where: str, message: str) -> ConfigError:
-    return ConfigError(f"{source}: {where}: {message}")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -124,18 +118,6 @@ class DataSpec:
 
 
 @dataclass
-class ObjectiveSpec:
-    name: str | None = None
-    file: str | None = None
-    params: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self):
-        if (self.name is None) == (self.file is None):
-            raise ConfigError("expected exactly one of 'name' (an objective, see `mpo objectives`) or 'file' "
-                              "(an objective file saved by the bench)")
-
-
-@dataclass
 class TrainingSpec:
     per_device_train_batch_size: int = 2
     per_device_eval_batch_size: int = 2
@@ -180,7 +162,7 @@ class StageSpec:
     training: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
-        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", self.name):
+        if not SAFE_NAME.fullmatch(self.name) or ".." in self.name:
             raise ConfigError(f"name: expected letters, digits, '_', '.' or '-' (it names a folder), got {self.name!r}")
         if not self.learning_rate > 0:
             raise ConfigError(f"learning_rate: expected a number > 0, got {self.learning_rate}")
@@ -216,69 +198,9 @@ class LLMRecipe:
         return f"{i}-{self.stages[i].name}"
 
 
-# ---------------------------------------------------------------------------------------------------
-# base: inheritance
-# ---------------------------------------------------------------------------------------------------
-
-
-def _names_other(base: Mapping, top: Mapping) -> bool:
-    keys = [k for k in ("name", "file") if k in top]
-    return bool(keys) and any(top.get(k) != base.get(k) for k in ("name", "file"))
-
-
-def _deep_merge(base: Any, top: Any, root: bool = False) -> Any:
-    """``top`` over ``base``: mappings merge key by key, except that a mapping naming something else
-    (another ``name`` or ``file``: a different objective, stage or dataset) replaces the base's; a
-    mapping of list indices (what a ``stages.1.epochs=2`` override leaves on a file whose stages come
-    from its base) patches a list; anything else replaces."""
-    if isinstance(base, Mapping) and isinstance(top, Mapping) and (root or not _names_other(base, top)):
-        out = dict(base)
-        for k, v in top.items():
-            out[k] = _deep_merge(base[k], v) if k in base else copy.deepcopy(v)
-        return out
-    if isinstance(base, list) and isinstance(top, Mapping) and top and all(str(k).isdigit() for k in top):
-        out = copy.deepcopy(base)
-        for k, v in top.items():
-            i = int(k)
-            if i >= len(out):
-                raise ConfigError(f"list index {i} is out of range (the list has {len(out)} items)")
-            out[i] = _deep_merge(out[i], v)
-        return out
-    return copy.deepcopy(top)
-
-
-def resolve_bases(data: Mapping, source: str, _seen: tuple = ()) -> dict:
-    """``data`` with its ``base:`` files merged underneath (recursively), ``base`` removed."""
-    data = dict(data)
-    bases = data.pop("base", None)
-    if bases is None:
-        return data
-    if isinstance(bases, str):
-        bases = [bases]
-    if not isinstance(bases, list) or not all(isinstance(b, str) for b in bases):
-        raise _fail(source, "base", f"expected a recipe path or a list of them, got {bases!r}")
-    folder = Path(source).parent if Path(source).suffix in (".yaml", ".yml") else Path.cwd()
-    merged: dict = {}
-    for b in bases:
-        path = (folder / b).resolve()
-        if not path.is_file():
-            raise _fail(source, "base", f"no such recipe file {b!r} (looked for {path})")
-        if str(path) in _seen or str(path) == str(Path(source).resolve()):
-            raise _fail(source, "base", f"{b!r} includes itself (a cycle of base: files)")
-        parent = resolve_bases(read_yaml(path), str(path), _seen + (str(Path(source).resolve()),))
-        merged = _deep_merge(merged, parent, root=True)
-    try:
-        return _deep_merge(merged, data, root=True)
-    except ConfigError as e:
-        raise _fail(source, "base", f"cannot apply this file's keys over its base: {e}") from None
-
-
 def load_recipe(path, overrides: list[str] = ()) -> LLMRecipe:
-    """Read ``path``, merge its bases, apply ``key.sub=value`` overrides, validate."""
-    path = Path(path)
-    data = resolve_bases(read_yaml(path), str(path))
-    data = apply_overrides(data, list(overrides), source=f"{path} (overrides)")
-    return recipe_from_dict(data, str(path))
+    """Read ``path``, merge its bases, apply ``key.sub=value`` overrides, validate (``mpo.recipe.load``)."""
+    return load(path, overrides, kind="llm")
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -286,49 +208,19 @@ def load_recipe(path, overrides: list[str] = ()) -> LLMRecipe:
 # ---------------------------------------------------------------------------------------------------
 
 
-def _find_path(p: str, source: str) -> Path | None:
-    """A relative path is tried against the current folder, then the recipe's folder."""
-    cand = Path(p).expanduser()
-    if cand.is_absolute():
-        return cand if cand.exists() else None
-    for base in (Path.cwd(), Path(source).parent):
-        if (base / cand).exists():
-            return (base / cand).resolve()
-    return None
-
-
-def _objective_from_spec(spec: ObjectiveSpec, source: str, where: str) -> "mpo.Objective":
-    if spec.file is not None:
-        found = _find_path(spec.file, source)
-        if found is None or not found.is_file():
-            raise _fail(source, f"{where}.file", f"no such objective file {spec.file!r} (looked in the current "
-                                                 f"folder and in {Path(source).parent})")
-        try:
-            obj = mpo.load_objective(found)
-            return obj.replace(**spec.params) if spec.params else obj
-        except MPOError as e:
-            raise _fail(source, f"{where}.file" if not spec.params else f"{where}.params", str(e)) from None
-    try:
-        return mpo.Objective(spec.name, dict(spec.params))
-    except ConfigError as e:
-        msg = str(e)
-        sub = "name" if msg.startswith("unknown objective") else "params"
-        raise _fail(source, f"{where}.{sub}", msg) from None
-
-
 def _stage_objective(r: LLMRecipe, i: int, source: str) -> "mpo.Objective":
     st = r.stages[i]
     if st.objective is not None:
-        return _objective_from_spec(st.objective, source, f"stages.{i}.objective")
+        return objective_from_spec(st.objective, source, f"stages.{i}.objective")
     if st.kind == "sft":
         # Supervised fine-tuning on the chosen completions, mean token log-likelihood (as TRL's
         # SFTTrainer and the alignment-handbook SFT the thesis ran).
         return mpo.objective("sft", length_normalize=True)
     if r.objective is None:
-        raise _fail(source, f"stages.{i}.objective",
+        raise fail(source, f"stages.{i}.objective",
                     "a 'po' stage needs an objective: set objective: {name: ..., params: {...}} at the top of the "
                     "recipe or in the stage")
-    return _objective_from_spec(r.objective, source, "objective")
+    return objective_from_spec(r.objective, source, "objective")
 
 
 def _stage_training(r: LLMRecipe, i: int, source: str) -> TrainingSpec:
@@ -346,17 +238,17 @@ def _check_chat_template(t: str | None, source: str):
     if t is None or t in CHAT_TEMPLATES or t == "model" or "{%" in t or "{{" in t:
         return
     if t.endswith(".jinja") or "/" in t:
-        if _find_path(t, source) is None:
-            raise _fail(source, "tokenizer.chat_template", f"no such template file {t!r}")
+        if find_path(t, source) is None:
+            raise fail(source, "tokenizer.chat_template", f"no such template file {t!r}")
         return
-    raise _fail(source, "tokenizer.chat_template",
+    raise fail(source, "tokenizer.chat_template",
                 f"expected a template name ({', '.join(CHAT_TEMPLATES)}, or 'model' for the tokenizer's own), a "
                 f"Jinja template or a .jinja file, got {t!r}.{nearest(t, [*CHAT_TEMPLATES, 'model'])}")
 
 
 def _check_dataset(d: DatasetSpec, source: str, where: str):
-    if d.name.endswith(LOCAL_DATA_SUFFIXES) and _find_path(d.name, source) is None:
-        raise _fail(source, f"{where}.name", f"no such data file {d.name!r} (a name ending in "
+    if d.name.endswith(LOCAL_DATA_SUFFIXES) and find_path(d.name, source) is None:
+        raise fail(source, f"{where}.name", f"no such data file {d.name!r} (a name ending in "
                                             f"{'/'.join(LOCAL_DATA_SUFFIXES)} is read as a local file)")
 
 
@@ -364,7 +256,7 @@ def _absolutise_paths(r: LLMRecipe, source: str):
     """Local paths found relative to the current or the recipe's folder become absolute, so the
     resolved recipe a run writes means the same thing from anywhere."""
     def fix(p):
-        found = _find_path(p, source) if p is not None else None
+        found = find_path(p, source) if p is not None else None
         return str(found) if found is not None else p
 
     for spec in [r.objective] + [s.objective for s in r.stages]:
@@ -379,31 +271,33 @@ def _absolutise_paths(r: LLMRecipe, source: str):
 
 
 def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMRecipe:
-    """The validated recipe, or a ConfigError naming file, key path, what was expected, nearest key."""
-    data = resolve_bases(data, source)
+    """The validated recipe, or a ConfigError naming file, key path, what was expected, nearest key.
+    ``data`` is the recipe after ``base:`` merging and overrides (``mpo.recipe.load``)."""
     r = build(LLMRecipe, data, source)
+    if r.name is not None:
+        check_folder_name(r.name, source, "name")
 
     if not r.stages:
-        raise _fail(source, "stages", "expected at least one stage, e.g. [{name: po, kind: po, epochs: 1}]")
+        raise fail(source, "stages", "expected at least one stage, e.g. [{name: po, kind: po, epochs: 1}]")
     names = [s.name for s in r.stages]
     for i, n in enumerate(names):
         if names.index(n) != i:
-            raise _fail(source, f"stages.{i}.name", f"stage name {n!r} is used twice; stage names must differ")
+            raise fail(source, f"stages.{i}.name", f"stage name {n!r} is used twice; stage names must differ")
 
     if r.model.load_in_4bit and r.peft is None:
-        raise _fail(source, "model.load_in_4bit", "4-bit weights cannot be trained directly: set peft (LoRA, "
+        raise fail(source, "model.load_in_4bit", "4-bit weights cannot be trained directly: set peft (LoRA, "
                                                   "i.e. QLoRA) or load_in_4bit: false")
     if r.model.adapter is not None and r.peft is None:
-        raise _fail(source, "model.adapter", "an adapter to start from needs peft settings (peft: {...})")
-    if r.model.adapter is not None and _find_path(r.model.adapter, source) is None:
-        raise _fail(source, "model.adapter", f"no such adapter folder {r.model.adapter!r}")
+        raise fail(source, "model.adapter", "an adapter to start from needs peft settings (peft: {...})")
+    if r.model.adapter is not None and find_path(r.model.adapter, source) is None:
+        raise fail(source, "model.adapter", f"no such adapter folder {r.model.adapter!r}")
     _check_chat_template(r.tokenizer.chat_template, source)
     for i, d in enumerate(r.data.train):
         _check_dataset(d, source, f"data.train.{i}")
     for i, d in enumerate(r.data.eval):
         _check_dataset(d, source, f"data.eval.{i}")
     if r.objective is not None:
-        _objective_from_spec(r.objective, source, "objective")
+        objective_from_spec(r.objective, source, "objective")
 
     _absolutise_paths(r, source)
 
@@ -413,12 +307,12 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMRecipe:
         _stage_training(r, i, source)
         where = f"stages.{i}.objective" if st.objective is not None else "objective"
         if st.kind == "sft" and obj.needs_reference:
-            raise _fail(source, where, f"an 'sft' stage trains without a reference, but objective {obj.name!r} "
+            raise fail(source, where, f"an 'sft' stage trains without a reference, but objective {obj.name!r} "
                                        "needs one; use kind: po")
         if st.kind == "po" and is_two_step(obj) and not sft_before:
             why = ("its reference should be the supervised fine-tuned model" if obj.needs_reference
                    else "it has no SFT term and no reference, so it is trained after SFT")
-            raise _fail(source, f"stages.{i}",
+            raise fail(source, f"stages.{i}",
                         f"objective {obj.name!r} is two-step ({why}), but no SFT stage comes before stage "
                         f"{st.name!r}. Add a stage {{name: sft, kind: sft, epochs: 3}} before it, or set "
                         "model.is_sft_checkpoint: true if model.name_or_path is already supervised fine-tuned")
@@ -429,7 +323,6 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMRecipe:
 
 def resolved(r: LLMRecipe, source: str | None = None) -> LLMRecipe:
     """A copy with the defaults a run fills in: output_dir, name (from the file name)."""
-    stem = Path(source).stem if source else "run"
-    name = r.name or stem
+    name = default_name(r.name, source, "run")
     out = r.output_dir or f"runs/llm/{name}"
     return dataclasses.replace(r, name=name, output_dir=out)

@@ -12,15 +12,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import json
 import logging
 import sys
 from pathlib import Path
 
-import yaml
-
-from .recipe import yaml_load
 from . import landscape
 from .errors import ConfigError, MPOError
 from .mirror_maps import MAPS
@@ -28,24 +24,24 @@ from .links import LINKS
 from .objective_file import load_objective
 from .objectives import SPECS, Objective, objective
 from .provenance import run_info, write_json_atomic
+from .recipe import parse_key_values
 
 log = logging.getLogger("mpo")
 
-FRONT_ENDS = ("llm.cli", "eval.cli", "bench_mujoco.cli", "mpo.rl.cli")
+# The core's own command modules; front ends add theirs through the ``mpo.commands`` entry points
+# (pyproject.toml). A command module has ``register(subparsers)`` and may have ``expand_argv(argv)``.
+CORE_COMMANDS = ("mpo.rl.cli",)
+
+
+def command_modules() -> list[str]:
+    from importlib.metadata import entry_points
+
+    return [ep.value for ep in entry_points(group="mpo.commands")] + list(CORE_COMMANDS)
 
 
 def parse_overrides(items: list[str]) -> dict:
-    """``key=value`` pairs, values read as YAML (numbers, booleans, {name: tsallis, q: 1.5})."""
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ConfigError(f"expected key=value, got {item!r}")
-        try:
-            out[key.strip()] = yaml_load(value)
-        except yaml.YAMLError as e:
-            raise ConfigError(f"value of {key!r} is not valid YAML: {e}") from None
-    return out
+    """``key=value`` hyper-parameters as a mapping (``mpo.recipe.parse_key_values``)."""
+    return dict(parse_key_values(items, "hyper-parameters"))
 
 
 def resolve_objective(spec: str, overrides: dict) -> Objective:
@@ -195,29 +191,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     # Each front end adds its own subcommands (mpo train, mpo eval, mpo bench, ...). Their cli modules
     # import only argparse-level things at import time; the heavy stacks load inside the commands.
-    for module in FRONT_ENDS:
-        if importlib.util.find_spec(module.split(".")[0]) and importlib.util.find_spec(module):
-            importlib.import_module(module).register(sub)
+    for module in _command_modules_loaded():
+        module.register(sub)
     return p
 
 
-def _bench_shorthand(argv: list[str]) -> list[str]:
-    """``mpo bench RECIPE ...`` is ``mpo bench run RECIPE ...`` (the contract's short form)."""
-    argv = list(argv)
-    i = next((k for k, a in enumerate(argv) if not a.startswith("-")), None)
-    if i is not None and argv[i] == "bench" and i + 1 < len(argv):
-        nxt = argv[i + 1]
+def _command_modules_loaded():
+    out = []
+    for name in command_modules():
         try:
-            from bench_mujoco.cli import SUBCOMMANDS
-        except ImportError:
-            return argv
-        if not nxt.startswith("-") and nxt not in SUBCOMMANDS:
-            argv.insert(i + 1, "run")
-    return argv
+            out.append(importlib.import_module(name))
+        except ModuleNotFoundError as e:  # a front end whose own dependencies are missing: its commands are absent
+            log.debug("commands of %s not available: %s", name, e)
+    return out
+
+
+def expand_argv(argv: list[str]) -> list[str]:
+    """Each command module's shorthand (``mpo bench RECIPE`` = ``mpo bench run RECIPE``)."""
+    for module in _command_modules_loaded():
+        if hasattr(module, "expand_argv"):
+            argv = module.expand_argv(argv)
+    return list(argv)
 
 
 def main(argv=None) -> int:
-    argv = _bench_shorthand(sys.argv[1:] if argv is None else argv)
+    argv = expand_argv(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
     for name in ("mpo", "bench_mujoco", "llm", "eval"):  # our own loggers; libraries stay at WARNING

@@ -1,17 +1,32 @@
-"""Recipes: YAML files validated against a schema of dataclasses before any work starts.
+"""Recipes: the one path every front end's YAML takes, and the pieces their schemas share.
 
-A schema is a tree of (frozen or plain) dataclasses whose fields carry type hints: ``int``, ``float``,
-``str``, ``bool``, ``Literal[...]``, ``X | None``, ``list[X]``, ``dict[str, X]``, ``Any`` or another
-dataclass. ``build(Schema, data, source)`` checks every key and value and fails with the file, the key
-path, what was expected and the nearest valid key:
+    read (``read_yaml``) -> ``base:`` inheritance (``resolve_bases``) -> command-line overrides
+    (``apply_overrides``) -> validation (the kind's ``recipe_from_dict``, built on ``build``)
+
+``load(path, overrides, kind)`` is that path; ``mpo validate``, every ``--dry-run`` and every run
+command call it, so a recipe that validates is the recipe that runs.
+
+A schema is a tree of dataclasses whose fields carry type hints: ``int``, ``float``, ``str``, ``bool``,
+``Literal[...]``, ``X | None``, ``list[X]``, ``dict[str, X]``, ``Any`` or another dataclass.
+``build(Schema, data, source)`` checks every key and value and fails with the file, the key path, what
+was expected and the nearest valid key:
 
     recipes/llm/x.yaml: training.learnig_rate: unknown key. Did you mean 'learning_rate'?
 
-Command-line overrides are ``key.sub=value`` (values read as YAML; list items by index,
-``stages.1.epochs=2``), applied to the raw mapping before validation so they are checked the same way.
+No number anywhere in a recipe may be NaN or infinite (``Any``-typed values included): write null
+where a schema means "no limit".
 
-Every recipe names its ``kind`` at the top (``llm``, ``mujoco``, ...); ``validate_file`` finds the
-schema of that kind in ``KINDS`` (module paths, imported only when needed).
+``base:`` names one recipe file or a list of them (paths relative to the recipe's folder) whose keys
+are merged under this file's: mappings merge key by key, everything else (lists included) is replaced.
+Overrides are ``key.sub=value`` (values read as YAML; list items by index, ``stages.1.epochs=2``),
+applied after the merge, so they reach keys that only a base defines.
+
+Shared by the schemas: ``ObjectiveSpec`` (a named objective or an objective file, with parameters)
+and ``objective_from_spec``, ``find_path``, ``fail`` (the error format), ``print_resolved``.
+
+Every recipe names its ``kind`` at the top. The kinds come from the ``mpo.recipe_kinds`` entry points
+of installed front ends (``pyproject.toml``) plus the core's own (``CORE_KINDS``): the core names no
+front end.
 """
 
 from __future__ import annotations
@@ -19,21 +34,31 @@ from __future__ import annotations
 import copy
 import dataclasses
 import importlib
+import math
+import re
 import types
 import typing
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal, Mapping
 
 import yaml
 
-from .errors import ConfigError, nearest
+from .errors import ConfigError, MPOError, nearest
 
-# kind -> "module:function" returning the validated recipe for (data, source); filled by front ends.
-KINDS: dict[str, str] = {
-    "llm": "llm.recipe:recipe_from_dict",
-    "mujoco": "bench_mujoco.recipe:recipe_from_dict",
-    "rl": "mpo.rl.recipe:recipe_from_dict",
-}
+CORE_KINDS: dict[str, str] = {"rl": "mpo.rl.recipe:recipe_from_dict"}
+
+
+def kinds() -> dict[str, str]:
+    """kind -> "module:function" returning the validated recipe for (data, source)."""
+    from importlib.metadata import entry_points
+
+    return {**{ep.name: ep.value for ep in entry_points(group="mpo.recipe_kinds")}, **CORE_KINDS}
+
+
+def fail(source: str, where: str, message: str) -> ConfigError:
+    """The one error format: ``file: key.path: what is wrong and the fix``."""
+    return ConfigError(f"{source}: {where}: {message}")
 
 
 # -- loading and overrides -----------------------------------------------------------------------------
@@ -80,9 +105,15 @@ def yaml_load(text: str):
 def read_yaml(path) -> dict:
     path = Path(path)
     try:
-        data = yaml_load(path.read_text())
+        data = yaml_load(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such recipe file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder; give the recipe's YAML file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not UTF-8 text ({e.reason} at byte {e.start}); save the recipe as UTF-8") from None
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot be read ({e.strerror})") from None
     except yaml.YAMLError as e:
         raise ConfigError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(data, dict):
@@ -90,18 +121,77 @@ def read_yaml(path) -> dict:
     return data
 
 
+def _names_other(base: Mapping, top: Mapping) -> bool:
+    keys = [k for k in ("name", "file") if k in top]
+    return bool(keys) and any(top.get(k) != base.get(k) for k in ("name", "file"))
+
+
+def _deep_merge(base: Any, top: Any, root: bool = False) -> Any:
+    """``top`` over ``base``: mappings merge key by key, except that a mapping naming something else
+    (another ``name`` or ``file``: a different objective, stage or dataset) replaces the base's; a
+    mapping of list indices patches a list; anything else replaces."""
+    if isinstance(base, Mapping) and isinstance(top, Mapping) and (root or not _names_other(base, top)):
+        out = dict(base)
+        for k, v in top.items():
+            out[k] = _deep_merge(base[k], v) if k in base else copy.deepcopy(v)
+        return out
+    if isinstance(base, list) and isinstance(top, Mapping) and top and all(str(k).isdigit() for k in top):
+        out = copy.deepcopy(base)
+        for k, v in top.items():
+            i = int(k)
+            if i >= len(out):
+                raise ConfigError(f"list index {i} is out of range (the list has {len(out)} items)")
+            out[i] = _deep_merge(out[i], v)
+        return out
+    return copy.deepcopy(top)
+
+
+def resolve_bases(data: Mapping, source: str, _seen: tuple = ()) -> dict:
+    """``data`` with its ``base:`` files merged underneath (recursively), ``base`` removed."""
+    data = dict(data)
+    bases = data.pop("base", None)
+    if bases is None:
+        return data
+    if isinstance(bases, str):
+        bases = [bases]
+    if not isinstance(bases, list) or not all(isinstance(b, str) for b in bases):
+        raise fail(source, "base", f"expected a recipe path or a list of them, got {bases!r}")
+    folder = Path(source).parent if Path(source).suffix in (".yaml", ".yml") else Path.cwd()
+    merged: dict = {}
+    for b in bases:
+        path = (folder / b).resolve()
+        if not path.is_file():
+            raise fail(source, "base", f"no such recipe file {b!r} (looked for {path})")
+        if str(path) in _seen or str(path) == str(Path(source).resolve()):
+            raise fail(source, "base", f"{b!r} includes itself (a cycle of base: files)")
+        parent = resolve_bases(read_yaml(path), str(path), _seen + (str(Path(source).resolve()),))
+        merged = _deep_merge(merged, parent, root=True)
+    try:
+        return _deep_merge(merged, data, root=True)
+    except ConfigError as e:
+        raise fail(source, "base", f"cannot apply this file's keys over its base: {e}") from None
+
+
+def parse_key_values(items, source: str = "command line") -> list[tuple[str, Any]]:
+    """``key=value`` items as (key, value) pairs, values read as YAML (numbers, booleans,
+    {name: tsallis, q: 1.5}). ``dict(...)`` of it is the flat form hyper-parameter options take."""
+    out = []
+    for item in items or []:
+        key, sep, raw = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"{source}: {item!r} is not key.sub=value")
+        try:
+            out.append((key.strip(), yaml_load(raw)))
+        except yaml.YAMLError as e:
+            raise ConfigError(f"{source}: {key.strip()}: value is not valid YAML: {e}") from None
+    return out
+
+
 def apply_overrides(data: Mapping, overrides: list[str], source: str = "command line") -> dict:
     """A copy of ``data`` with each ``a.b.c=value`` applied (values parsed as YAML)."""
     out = copy.deepcopy(dict(data))
-    for item in overrides:
-        key, sep, raw = item.partition("=")
-        if not sep or not key.strip():
-            raise ConfigError(f"{source}: override {item!r} is not key.sub=value")
-        try:
-            value = yaml_load(raw)
-        except yaml.YAMLError as e:
-            raise ConfigError(f"{source}: override {key}: value is not valid YAML: {e}") from None
-        parts = key.strip().split(".")
+    for key, value in parse_key_values(overrides, source):
+        parts = key.split(".")
         node = out
         for i, part in enumerate(parts[:-1]):
             where = ".".join(parts[: i + 1])
@@ -203,8 +293,25 @@ def _check(tp, value, where: str, source: str):
     return value
 
 
+def _first_non_finite(data, where: str = ""):
+    """The key path of the first NaN or infinite number in nested data, or None."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return where or "recipe"
+    items = data.items() if isinstance(data, Mapping) else enumerate(data) if isinstance(data, list) else ()
+    for k, v in items:
+        found = _first_non_finite(v, f"{where}.{k}" if where else str(k))
+        if found:
+            return found
+    return None
+
+
 def build(schema, data, source: str, where: str = ""):
     """An instance of the dataclass ``schema`` from ``data``, every key and value checked."""
+    if not where and isinstance(data, Mapping):
+        bad = _first_non_finite(data)
+        if bad:
+            raise fail(source, bad, "expected a finite number, got NaN or infinity (no recipe value may be; "
+                                    "where a key allows no limit, write null)")
     prefix = f"{where}." if where else ""
     if not isinstance(data, Mapping):
         raise ConfigError(f"{source}: {where or 'recipe'}: expected a mapping ({schema.__name__}), got {data!r}")
@@ -244,28 +351,105 @@ def dump_yaml(obj) -> str:
     return yaml.safe_dump(to_dict(obj), sort_keys=False)
 
 
-# -- kinds ------------------------------------------------------------------------------------------------
+# -- the one path ---------------------------------------------------------------------------------------
 
 
 def load(path, overrides: list[str] = (), kind: str | None = None):
-    """Read, override and validate a recipe file; returns whatever its kind's builder returns."""
+    """Read, merge ``base:`` files, apply overrides, validate: what every command does with a recipe.
+    Returns whatever the kind's builder returns; ``kind`` (if given) is the kind the command takes."""
     path = Path(path)
-    data = apply_overrides(read_yaml(path), list(overrides), source=f"{path} (overrides)")
-    found = data.get("kind")
+    data = resolve_bases(read_yaml(path), str(path))
+    data = apply_overrides(data, list(overrides), source=f"{path} (overrides)")
+    found, known = data.get("kind"), kinds()
     if found is None:
-        raise ConfigError(f"{path}: kind: required key is missing (one of {', '.join(KINDS)})")
+        raise fail(str(path), "kind", f"required key is missing (one of {', '.join(known)})")
     if kind is not None and found != kind:
-        raise ConfigError(f"{path}: kind: this command takes a {kind!r} recipe, the file is {found!r}")
-    if found not in KINDS:
-        raise ConfigError(f"{path}: kind: expected one of {', '.join(KINDS)}, got {found!r}.{nearest(str(found), KINDS)}")
-    module, func = KINDS[found].split(":")
+        raise fail(str(path), "kind", f"this command takes a {kind!r} recipe, the file is {found!r}")
+    if found not in known:
+        raise fail(str(path), "kind", f"expected one of {', '.join(known)}, got {found!r}.{nearest(str(found), known)}")
+    module, func = known[found].split(":")
     try:
         builder = getattr(importlib.import_module(module), func)
     except ModuleNotFoundError as e:
-        raise ConfigError(f"{path}: recipes of kind {found!r} need {module}, which is not available ({e})") from None
+        raise fail(str(path), "kind", f"recipes of kind {found!r} need {module}, which is not available ({e})") from None
     return builder(data, str(path))
 
 
 def validate_file(path, overrides: list[str] = ()):
     """Validate without running: returns the recipe or raises ConfigError naming file and key."""
     return load(path, overrides)
+
+
+def print_resolved(recipe) -> None:
+    """What ``--dry-run`` prints: the resolved recipe as YAML."""
+    print(dump_yaml(recipe), end="")
+
+
+def default_name(name: str | None, source: str | None, fallback: str) -> str:
+    """A recipe's ``name``, else its file's stem, else ``fallback``."""
+    return name or (Path(source).stem if source else fallback)
+
+
+# -- shared schema parts -----------------------------------------------------------------------------------
+
+SAFE_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def check_folder_name(value: str, source: str, where: str) -> str:
+    """A name that becomes a folder: letters, digits, '_', '.', '-', not starting with '.' (no '..', no '/')."""
+    if not isinstance(value, str) or not SAFE_NAME.fullmatch(value) or ".." in value:
+        raise fail(source, where, f"{value!r}: use letters, digits, '_', '.' and '-' only, starting with a letter "
+                                  "or digit (it names a folder)")
+    return value
+
+
+def find_path(p: str, source: str, also=()) -> Path | None:
+    """A path as a user means it: absolute, or relative to the current folder, the recipe's folder, then
+    each folder in ``also``. None if it exists in none of them."""
+    cand = Path(p).expanduser()
+    if cand.is_absolute():
+        return cand if cand.exists() else None
+    for base in (Path.cwd(), Path(source).parent, *also):
+        if (base / cand).exists():
+            return (base / cand).resolve()
+    return None
+
+
+@dataclass
+class ObjectiveSpec:
+    """An objective in a recipe: a ``name`` from ``mpo objectives`` or an objective ``file``, with ``params``."""
+
+    name: str | None = None
+    file: str | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        if (self.name is None) == (self.file is None):
+            raise ConfigError("expected exactly one of 'name' (an objective, see `mpo objectives`) or 'file' "
+                              "(an objective file, e.g. one `mpo discover` wrote)")
+
+
+def objective_from_spec(spec: ObjectiveSpec, source: str, where: str, params: Mapping | None = None,
+                        params_where: str | None = None):
+    """The ``mpo.Objective`` a spec names, with ``params`` (default: the spec's) on top; errors name
+    ``where.name``, ``where.file`` or ``params_where`` (default ``where.params``)."""
+    from .objective_file import load_objective
+    from .objectives import Objective
+
+    params = dict(spec.params if params is None else params)
+    pwhere = params_where or f"{where}.params"
+    if spec.file is not None:
+        found = find_path(spec.file, source)
+        if found is None or not found.is_file():
+            raise fail(source, f"{where}.file", f"no such objective file {spec.file!r} (looked in the current "
+                                                f"folder and in {Path(source).parent})")
+        try:
+            obj = load_objective(found)
+            return obj.replace(**params) if params else obj
+        except MPOError as e:
+            raise fail(source, f"{where}.file" if not params else pwhere, str(e)) from None
+    try:
+        return Objective(spec.name, params)
+    except ConfigError as e:
+        msg = str(e)
+        raise fail(source, f"{where}.name" if msg.startswith("unknown objective") else pwhere, msg) from None

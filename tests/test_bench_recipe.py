@@ -192,7 +192,7 @@ def test_setting_params_override_in_that_setting_only(base):
 
 
 def test_resolved_spells_out_plans_and_defaults(base):
-    from bench_mujoco.recipe import StageSpec, resolved
+    from bench_mujoco.recipe import RowStageSpec as StageSpec, resolved
 
     data = copy.deepcopy(base)
     data["objectives"].append({"label": "IPO", "name": "ipo", "stages": [{"objective": "self", "epochs": 5}]})

@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 import yaml
 
-from mpo.cli import _bench_shorthand, main
+from bench_mujoco.cli import expand_argv as _bench_shorthand
+from mpo.cli import main
 
 EXPERT = Path(__file__).resolve().parent.parent / "bench_mujoco" / "experts" / "ant_original"
 SETTINGS = ["base", "noisy", "mixed"]

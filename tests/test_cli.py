@@ -73,3 +73,29 @@ def test_core_imports_without_frameworks():
     code = "import sys, mpo, mpo.cli; mpo.cli.build_parser(); bad = [m for m in ('torch', 'jax', 'transformers') if m in sys.modules]; print(bad)"
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
+
+
+def test_core_names_no_front_end():
+    """Nothing in mpo/ imports bench_mujoco, llm or eval (front ends register through entry points)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(mpo.__file__).parent
+    offenders = []
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else [])
+            offenders += [f"{path.relative_to(root)}: {n}" for n in names if n.split(".")[0] in ("bench_mujoco", "llm", "eval")]
+        text = path.read_text()
+        offenders += [f"{path.relative_to(root)}: names {m!r}" for m in ("bench_mujoco.", "llm.", "eval.")
+                      if f'"{m}' in text or f"'{m}" in text]
+    assert offenders == []
+
+
+def test_front_ends_register_through_entry_points():
+    from mpo.cli import command_modules
+    from mpo.recipe import kinds
+
+    assert {"llm.cli", "eval.cli", "bench_mujoco.cli", "mpo.rl.cli"} <= set(command_modules())
+    assert {"llm", "mujoco", "rl"} <= set(kinds())

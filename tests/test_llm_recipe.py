@@ -13,7 +13,8 @@ import pytest
 import yaml
 
 import mpo
-from llm.recipe import load_recipe, recipe_from_dict, resolve_bases
+from llm.recipe import load_recipe, recipe_from_dict
+from mpo.recipe import resolve_bases
 from mpo.cli import main
 from mpo.errors import ConfigError
 from mpo.recipe import apply_overrides, validate_file
@@ -219,12 +220,29 @@ def test_bases_merge_mappings_replace_lists_and_other_objectives(tmp_path):
     same = write(tmp_path / "same.yaml", {"base": "base.yaml", "objective": {"name": "dpo", "params": {"beta": 0.05}}})
     assert load_recipe(same).objective.params == {"beta": 0.05}
     # overrides reach keys that only the base defines, by `mpo validate --set` and `mpo train` alike
-    d = apply_overrides(yaml.safe_load(same.read_text()), ["stages.1.learning_rate=1e-6", "training.logging_steps=3"])
-    r = recipe_from_dict(d, str(same))
-    assert (r.stages[1].learning_rate, r.stages[0].learning_rate, r.training.logging_steps) == (1e-6, 5e-5, 3)
+    for r in (load_recipe(same, ["stages.1.learning_rate=1e-6", "training.logging_steps=3"]),
+              validate_file(same, ["stages.1.learning_rate=1e-6", "training.logging_steps=3"])):
+        assert (r.stages[1].learning_rate, r.stages[0].learning_rate, r.training.logging_steps) == (1e-6, 5e-5, 3)
     r = load_recipe(same, ["stages.1.learning_rate=2e-6"])
     assert r.stages[1].learning_rate == 2e-6
     assert "base" not in resolve_bases(yaml.safe_load(same.read_text()), str(same))
+
+
+def test_one_loading_order_for_validate_and_train(tmp_path):
+    """Overrides apply after the base: merge in every command, so an override of the objective's name on a
+    recipe inheriting TA-MPO keeps TA-MPO's parameters, and both commands say so the same way."""
+    write(tmp_path / "base.yaml", {**GOOD, "objective": {"name": "ta_mpo", "params": {"beta": 0.5, "gamma": 0.2}},
+                                   "stages": [{"name": "only", "kind": "po", "epochs": 1}]})
+    top = write(tmp_path / "top.yaml", {"kind": "llm", "base": "base.yaml"})
+    errors = []
+    for loader in (load_recipe, validate_file):
+        with pytest.raises(ConfigError) as e:
+            loader(top, ["objective.name=orpo"])
+        errors.append(str(e.value))
+    assert errors[0] == errors[1] and "objective.params" in errors[0] and "no hyper-parameter" in errors[0]
+    # replacing the whole mapping is how to switch objective
+    r = load_recipe(top, ["objective={name: orpo, params: {lam: 0.3}}"])
+    assert r.objective.name == "orpo" and r.objective.params == {"lam": 0.3}
 
 
 def test_base_errors(tmp_path):

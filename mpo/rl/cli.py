@@ -9,11 +9,11 @@ def cmd_rl(args) -> int:
 
     recipe = load_recipe(args.recipe, args.overrides)  # validated before anything heavy loads
     if args.dry_run:
-        from mpo.recipe import dump_yaml
+        from mpo.recipe import print_resolved
 
         from .recipe import resolved
 
-        print(dump_yaml(resolved(recipe)), end="")
+        print_resolved(resolved(recipe))
         return 0
     from .runner import run
 

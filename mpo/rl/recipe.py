@@ -9,13 +9,10 @@ the key path and the fix. docs/rl.md lists every key.
 
 from __future__ import annotations
 
-import math
-import re
 from dataclasses import dataclass, field
 from typing import Literal, Mapping
 
-from mpo.errors import ConfigError
-from mpo.recipe import build
+from mpo.recipe import build, check_folder_name, fail
 
 from .networked import MAX_EXACT_ENTRIES
 
@@ -96,46 +93,35 @@ class RLRecipe:
     checks: ChecksSpec = field(default_factory=ChecksSpec)
 
 
-def _fail(source, where, message):
-    return ConfigError(f"{source}: {where}: {message}")
-
-
 def exact_entries(n_agents: int, n_states: int, n_actions: int) -> int:
     return n_states**n_agents * n_actions**n_agents * n_states**n_agents
 
 
 def recipe_from_dict(data: Mapping, source: str = "recipe") -> RLRecipe:
     """The validated recipe, or a ConfigError naming file, key path, what was expected and the fix."""
-    r = build(RLRecipe, data, source)
-    if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9._-]*", r.name) or ".." in r.name:
-        raise _fail(source, "name", f"{r.name!r}: use letters, digits, '.', '_' and '-' only (it names the run folder)")
+    r = build(RLRecipe, data, source)  # types, unknown keys, and no NaN or infinity anywhere
+    check_folder_name(r.name, source, "name")
     n, a, c = r.network, r.algorithm, r.checks
     _positive(source, {"network.n_states": (n.n_states, 2), "network.n_actions": (n.n_actions, 1),
                        "network.agents": (n.agents, 1), "network.rows": (n.rows, 1), "network.cols": (n.cols, 1),
                        "algorithm.samples": (a.samples, 1)})
-    for where, x in (("network.kappa", n.kappa), ("network.gamma", n.gamma), ("network.concentration", n.concentration),
-                     ("algorithm.eta", a.eta), ("algorithm.w_radius", a.w_radius), ("algorithm.sgd_step", a.sgd_step),
-                     *((f"algorithm.alphas.{i}", v) for i, v in enumerate(a.alphas or [])),
-                     *((("checks.scaling.max_seconds", c.scaling.max_seconds),) if c.scaling else ())):
-        if x is not None and not math.isfinite(x):
-            raise _fail(source, where, f"expected a finite number, got {x} (for no constraint on w write null)")
     if not 0.0 <= n.kappa <= 1.0:
-        raise _fail(source, "network.kappa", f"expected a number in [0, 1], got {n.kappa}")
+        raise fail(source, "network.kappa", f"expected a number in [0, 1], got {n.kappa}")
     if not 0.0 < n.gamma < 1.0:
-        raise _fail(source, "network.gamma", f"expected a number in (0, 1), got {n.gamma}")
+        raise fail(source, "network.gamma", f"expected a number in (0, 1), got {n.gamma}")
     for where, x in (("network.concentration", n.concentration), ("algorithm.eta", a.eta),
                      ("algorithm.w_radius", a.w_radius), ("algorithm.sgd_step", a.sgd_step)):
         if x is not None and x <= 0:
-            raise _fail(source, where, f"expected a number > 0, got {x}")
+            raise fail(source, where, f"expected a number > 0, got {x}")
     if a.alphas is not None and (not a.alphas or min(a.alphas) < 0):
-        raise _fail(source, "algorithm.alphas", f"expected a non-empty list of numbers >= 0, got {a.alphas}")
+        raise fail(source, "algorithm.alphas", f"expected a non-empty list of numbers >= 0, got {a.alphas}")
     if n.graph == "edges":
         for i, e in enumerate(n.edges):
             if len(e) != 2 or not all(0 <= v < n.agents for v in e) or e[0] == e[1]:
-                raise _fail(source, f"network.edges.{i}", f"expected [i, j] with two different agents in "
+                raise fail(source, f"network.edges.{i}", f"expected [i, j] with two different agents in "
                                                          f"0..{n.agents - 1}, got {e}")
     elif n.edges:
-        raise _fail(source, "network.edges", f"only read with graph: edges (graph is {n.graph!r}); remove it")
+        raise fail(source, "network.edges", f"only read with graph: edges (graph is {n.graph!r}); remove it")
     if c.independence:
         _positive(source, {"checks.independence.agents": (c.independence.agents, 1),
                            "checks.independence.iterations": (c.independence.iterations, 1)})
@@ -143,7 +129,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> RLRecipe:
     k = n_agents(n)
     sampled = bool(c.gap and c.gap.sampled_iterations) or bool(c.scaling)
     if sampled and a.w_radius is None:
-        raise _fail(source, "algorithm.w_radius", "the sampled runs (checks.gap.sampled_iterations, checks.scaling) "
+        raise fail(source, "algorithm.w_radius", "the sampled runs (checks.gap.sampled_iterations, checks.scaling) "
                                                   "need a finite W for projected SGD; set a number, e.g. 10")
     if c.decay:
         _radii(source, "checks.decay.radii", c.decay.radii)
@@ -159,26 +145,26 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> RLRecipe:
         used = [c.decay.policy_radius] if c.decay else []
         used += (c.gap.radii if c.gap else []) + ([c.scaling.radius] if c.scaling else [])
         if used and len(a.alphas) < max(used) + 1:
-            raise _fail(source, "algorithm.alphas", f"{len(a.alphas)} values, but radius {max(used)} is used: give "
+            raise fail(source, "algorithm.alphas", f"{len(a.alphas)} values, but radius {max(used)} is used: give "
                                                     f"alpha_0..alpha_{max(used)} ({max(used) + 1} values)")
     if c.scaling:
         s = c.scaling
         if not s.agents:
-            raise _fail(source, "checks.scaling.agents", "expected at least one network size")
+            raise fail(source, "checks.scaling.agents", "expected at least one network size")
         for what, sizes in (("agents", s.agents), ("exact_agents", s.exact_agents),
                             ("centralized_agents", s.centralized_agents)):
             for i, x in enumerate(sizes):
                 if x < 1:
-                    raise _fail(source, f"checks.scaling.{what}.{i}", f"expected a positive number of agents, got {x}")
+                    raise fail(source, f"checks.scaling.{what}.{i}", f"expected a positive number of agents, got {x}")
         for i, x in enumerate(s.exact_agents):
             _exact_fits(source, f"checks.scaling.exact_agents.{i}", x, n)
         if n.graph != "ring":
-            raise _fail(source, "checks.scaling", "the scaling check grows a ring of K agents; use graph: ring "
+            raise fail(source, "checks.scaling", "the scaling check grows a ring of K agents; use graph: ring "
                                                   "(or set checks.scaling: null)")
         _positive(source, {"checks.scaling.radius": (s.radius, 0), "checks.scaling.iterations": (s.iterations, 2),
                            "checks.scaling.samples": (s.samples, 1)})
         if s.max_seconds <= 0:
-            raise _fail(source, "checks.scaling.max_seconds", f"expected a number > 0, got {s.max_seconds}")
+            raise fail(source, "checks.scaling.max_seconds", f"expected a number > 0, got {s.max_seconds}")
     return r
 
 
@@ -189,21 +175,21 @@ def n_agents(n: NetworkSpec) -> int:
 def _positive(source, items: dict):
     for where, (x, lo) in items.items():
         if x < lo:
-            raise _fail(source, where, f"expected an integer >= {lo}, got {x}")
+            raise fail(source, where, f"expected an integer >= {lo}, got {x}")
 
 
 def _radii(source, where, radii):
     if not radii:
-        raise _fail(source, where, "expected at least one radius, e.g. [0, 1, 2]")
+        raise fail(source, where, "expected at least one radius, e.g. [0, 1, 2]")
     for i, x in enumerate(radii):
         if x < 0:
-            raise _fail(source, f"{where}.{i}", f"expected a radius >= 0, got {x}")
+            raise fail(source, f"{where}.{i}", f"expected a radius >= 0, got {x}")
 
 
 def _exact_fits(source, where, k, n: NetworkSpec):
     e = exact_entries(k, n.n_states, n.n_actions)
     if e > MAX_EXACT_ENTRIES:
-        raise _fail(source, where, f"{k} agents with {n.n_states} states and {n.n_actions} actions need an exact "
+        raise fail(source, where, f"{k} agents with {n.n_states} states and {n.n_actions} actions need an exact "
                                    f"global model of {e:.1e} entries (limit {MAX_EXACT_ENTRIES:.0e}): use fewer agents "
                                    f"for the exact checks (8 with 2 states and 2 actions fit)")
 
