@@ -1,20 +1,10 @@
 # Table 4 of the thesis (appendix H.1): as Table 1 (tla_table1.yaml) with the mixed-quality setting
-# replaced by noise 0.2, and KTO and f-DPO (Jensen-Shannon) added. Paper scale: 1280 rows of two
-# 1000-step trajectories, 25 agents per cell, 100 evaluation episodes per agent. The thesis tuned every objective's hyper-parameters per
-# setting and does not list them; the values here are each objective's defaults, not a search
-# (per-setting values go in setting_params). Cost on a 2-core CPU: several hours (docs/bench.md);
-# the quick start (quickstart.yaml) is the same code path at a smaller scale.
+# replaced by noise 0.2, and KTO and f-DPO (Jensen-Shannon) added. Paper scale (shared with Table 1:
+# _base/tla_paper.yaml).
 kind: mujoco
+base: _base/tla_paper.yaml
 name: tla_table4
 description: Table 4, Three-Legged Ant (paper scale)
-task: tla
-agents:
-  good: tla_target
-  bad: ant_original
-dataset:
-  rows: 1280
-  trajectory_length: 1000
-  judge_temperature: 10.0
 settings:
   - {name: base, kind: base}
   - {name: noisy-0.1, kind: noisy, flip: 0.1}
@@ -34,17 +24,4 @@ objectives:
   - {label: KTO, name: kto, params: {beta: 0.1}}
   - {label: f-DPO (Jensen-Shannon), name: fdpo, params: {beta: 0.1, divergence: js}}
   - {label: "TA-MPO (t^2)", name: ta_mpo, params: {beta: 0.1, schedule: quadratic}}
-training:
-  epochs: 12              # Table 6
-  sft_epochs: 10          # DPO, IPO, SimPO, R-DPO (and KTO, f-DPO): 10 epochs SFT, then 2 of the objective
-  minibatch_size: 2
-  learning_rate: 1.0e-3
-  max_grad_norm: 1.3
-  agents: 25              # agents per cell: mean +- standard error over 25 agents
-  init: bad      # every agent starts from the original agent
-evaluation:
-  episodes: 100
-  engine: mujoco
-  deterministic: false
 output_dir: runs/bench/tla_table4
-seed: 0
