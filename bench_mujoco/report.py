@@ -14,6 +14,8 @@ import io
 import logging
 from pathlib import Path
 
+from mpo.run_folder import write_text_atomic
+
 log = logging.getLogger("bench_mujoco.report")
 
 AGENT_NAMES = {"tla": {"good": "target agent", "bad": "original agent"},
@@ -130,7 +132,7 @@ def write_report(run_dir, r, results: list, agents: dict) -> None:
     settings = [s.name for s in r.settings]
     objectives = [o.label for o in r.objectives]
     md = table_markdown(r.task, settings, objectives, results, agents, r.evaluation.episodes)
-    (run_dir / "table.md").write_text(f"# {r.name}: {r.description or r.task}\n\n{md}")
-    (run_dir / "table.csv").write_text(table_csv(results))
-    (run_dir / "results.csv").write_text(per_agent_csv(results))
+    write_text_atomic(run_dir / "table.md", f"# {r.name}: {r.description or r.task}\n\n{md}")
+    write_text_atomic(run_dir / "table.csv", table_csv(results))
+    write_text_atomic(run_dir / "results.csv", per_agent_csv(results))
     plot(run_dir / "plot.png", r.task, settings, objectives, results, agents)

@@ -15,7 +15,7 @@ Run folder (``output_dir``):
     results.json, results.csv   per cell and per agent; timings, agents trained per minute
     table.md, table.csv         Table-1 layout: rows objectives, columns settings, mean +- SE over agents
     plot.png                    the same as bars with standard errors, the two agents as lines
-    DONE                        written last
+    DONE                        written last (``mpo.run_folder``: the one DONE format, JSON)
 
 Running the same recipe again resumes: finished cells (with DONE) are read back, not retrained. A
 folder holding a different recipe is refused, naming the first differences.
@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from mpo.errors import ConfigError
-from mpo.provenance import check_same_recipe
 from mpo.recipe import dump_yaml, load
+from mpo.run_folder import RunFolder, atomic_path, is_done, mark_done, mean_se, write_json_atomic
 
 from .recipe import BenchRecipe, objective_folder, resolved
 
@@ -57,18 +57,12 @@ def build_datasets(r: BenchRecipe, task) -> dict:
             for pool in dict.fromkeys(s.pool for s in settings)}
 
 
-def _write_text_atomic(path: Path, text: str):
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 def _agent_scores(returns: np.ndarray) -> dict:
     """Per-agent mean over episodes, then mean and standard error over agents."""
     per_agent = returns.mean(1)
-    n = per_agent.size
-    return {"mean": float(per_agent.mean()), "se": float(per_agent.std(ddof=1) / np.sqrt(n)) if n > 1 else None,
-            "n_agents": int(n), "episodes": int(returns.shape[1]), "per_agent": per_agent.tolist()}
+    mean, se = mean_se(per_agent)
+    return {"mean": mean, "se": se, "n_agents": int(per_agent.size), "episodes": int(returns.shape[1]),
+            "per_agent": per_agent.tolist()}
 
 
 def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | None = None) -> Path:
@@ -77,26 +71,20 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         source = source or str(recipe)
         recipe = load_recipe(recipe, overrides)
     r = resolved(recipe, source)
-    run_dir = Path(r.output_dir)
-    text = dump_yaml(r)
-    check_same_recipe(run_dir, text)
-    if (run_dir / "DONE").exists():
+    folder = RunFolder(r.output_dir)
+    run_dir = folder.path
+    if not folder.start(dump_yaml(r), kind="bench-run", recipe=source, seed=r.seed):
         log.info("%s is complete already (remove it or choose another output_dir to run again)", run_dir)
         return run_dir
 
     # Validated; from here on jax and mujoco load.
     from tqdm import tqdm
 
-    from mpo.provenance import run_info, write_json_atomic
-
     from . import dataset as ds, offline
     from .evaluate import evaluate_agents
     from .report import write_report
     from .tasks import get_task
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    _write_text_atomic(run_dir / "resolved_recipe.yaml", text)
-    write_json_atomic(run_dir / "run.json", run_info(kind="bench-run", recipe=source, seed=r.seed))
     task = get_task(r.task, **r.task_params)
     timing = {"datasets_s": 0.0, "train_s": 0.0, "eval_s": 0.0}
 
@@ -143,7 +131,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     for s, i, spec in cells:
         cdir = run_dir / "cells" / s.name / objective_folder(spec.label)
         bar.set_postfix_str(f"{s.name} / {spec.label}")
-        if (cdir / "DONE").exists():
+        if is_done(cdir):
             results.append(json.loads((cdir / "returns.json").read_text()))
             bar.update(1)
             continue
@@ -179,7 +167,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
                **_agent_scores(res["return"]), "returns": res["return"].tolist(),
                "lengths": res["length"].tolist(), "train_s": round(dt_train, 2), "eval_s": round(dt_eval, 2)}
         write_json_atomic(cdir / "returns.json", row)
-        (cdir / "DONE").write_text("ok\n")
+        mark_done(cdir, train_s=row["train_s"], eval_s=row["eval_s"])
         results.append(row)
         trained_agents += r.training.agents
         timing["train_s"] += dt_train
@@ -198,14 +186,13 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
                                                  "objectives": [o.label for o in r.objectives], "cells": results,
                                                  "agents": agents, "timing_this_session": timing})
     write_report(run_dir, r, results, agents)
-    (run_dir / "DONE").write_text("ok\n")
+    folder.finish(cells=len(results), timing_this_session=timing)
     return run_dir
 
 
 def _episode_stats(returns: np.ndarray) -> dict:
-    x = np.asarray(returns, np.float64)
-    return {"mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else None,
-            "episodes": int(x.size)}
+    mean, se = mean_se(np.asarray(returns, np.float64))
+    return {"mean": mean, "se": se, "episodes": int(np.size(returns))}
 
 
 def _save_stack(path: Path, params, config):
@@ -213,6 +200,5 @@ def _save_stack(path: Path, params, config):
 
     meta = {"format": "mpo-bench-policy-stack/1", "config": json.dumps(config.to_dict()),
             "agents": str(next(iter(params.values())).shape[0])}
-    tmp = path.with_name(f".{path.name}.tmp")
-    save_file({k: np.ascontiguousarray(v, np.float32) for k, v in params.items()}, str(tmp), metadata=meta)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        save_file({k: np.ascontiguousarray(v, np.float32) for k, v in params.items()}, str(tmp), metadata=meta)

@@ -8,10 +8,9 @@ import os
 import platform
 import subprocess
 import sys
-import tempfile
 from importlib import metadata
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any
 
 PACKAGES = ("mirror-po", "numpy", "array-api-compat", "torch", "transformers", "trl", "peft", "datasets",
             "accelerate", "jax", "jaxlib", "flax", "optax", "brax", "mujoco", "mujoco-mjx", "evosax", "alpaca-eval")
@@ -51,34 +50,5 @@ def run_info(**extra: Any) -> dict:
     }
 
 
-def write_json_atomic(path, doc: Mapping[str, Any]) -> Path:
-    """Write JSON to a temporary file and rename it, so no half-written file looks finished."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(doc, f, indent=1, allow_nan=False, default=str)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def check_same_recipe(run_dir, text: str) -> None:
-    """Refuse to resume a run folder that holds a different recipe: ``run_dir/resolved_recipe.yaml``
-    must equal ``text`` (the resolved recipe about to run) if it exists. The error names the folder
-    and the first differing lines."""
-    import difflib
-
-    from .errors import ConfigError
-
-    run_dir = Path(run_dir)
-    prev = run_dir / "resolved_recipe.yaml"
-    if prev.exists() and prev.read_text() != text:
-        diff = [d for d in difflib.unified_diff(prev.read_text().splitlines(), text.splitlines(), lineterm="", n=0)
-                if d[:1] in "+-" and not d.startswith(("+++", "---"))]
-        raise ConfigError(f"{run_dir} holds a run of a different recipe ({'; '.join(diff[:4])}). Resume it with the "
-                          f"same recipe, or write into another folder (output_dir=...)")
+# Older imports: the run folder's pieces live in mpo.run_folder (one copy).
+from .run_folder import check_same_recipe, write_json_atomic  # noqa: E402,F401

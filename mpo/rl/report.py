@@ -151,7 +151,7 @@ def plots(run_dir: Path, results: dict) -> list[Path]:
 
 
 def write_report(run_dir: Path, recipe, results: dict) -> None:
-    tmp = run_dir / ".table.md.tmp"
-    tmp.write_text(tables(recipe, results) + "\n")
-    tmp.replace(run_dir / "table.md")
+    from mpo.run_folder import write_text_atomic
+
+    write_text_atomic(run_dir / "table.md", tables(recipe, results) + "\n")
     plots(run_dir, results)

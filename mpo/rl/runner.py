@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from mpo.provenance import check_same_recipe, run_info, write_json_atomic
+from mpo.provenance import run_info
 from mpo.recipe import dump_yaml, load
+from mpo.run_folder import RunFolder
 
 from .recipe import NetworkSpec, RLRecipe, n_agents, resolved
 
@@ -72,10 +73,9 @@ def jsonable(x):
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
     """Run every check the recipe names; returns the run folder."""
     r = resolved(recipe)
-    run_dir = Path(r.output_dir)
-    text = dump_yaml(r)
-    check_same_recipe(run_dir, text)
-    if (run_dir / "DONE").exists():
+    folder = RunFolder(r.output_dir)
+    run_dir = folder.path
+    if not folder.start(dump_yaml(r), kind="rl-dnpg", recipe=source, seed=r.seed):
         log.info("%s is complete already (remove it or choose another output_dir to run again)", run_dir)
         return run_dir
 
@@ -84,12 +84,8 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     from . import checks, dnpg, networked as nw
     from .report import write_report
 
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / ".resolved_recipe.yaml.tmp").write_text(text)
-    (run_dir / ".resolved_recipe.yaml.tmp").replace(run_dir / "resolved_recipe.yaml")
-    write_json_atomic(run_dir / "run.json", run_info(kind="rl-dnpg", recipe=source, seed=r.seed))
     mdp = make_network(r.network)
-    write_json_atomic(run_dir / "network.json", jsonable({
+    folder.write_json("network.json", jsonable({
         "graph": mdp.graph.name, "agents": mdp.n_agents, "n_states": mdp.n_states, "n_actions": mdp.n_actions,
         "kappa": mdp.kappa, "gamma": mdp.gamma, "dobrushin": nw.dobrushin_matrix(mdp), "rho_at_beta_0": nw.rho(mdp, 0.0),
         "assumption_4_1_at_beta_0": mdp.gamma * nw.rho(mdp, 0.0) < 1}))
@@ -130,11 +126,11 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
                                  spec.max_seconds, _cut(a.alphas, spec.radius), progress=bar.update)
             out["machine"] = run_info()["machine"]
         bar.close()
-        write_json_atomic(path, jsonable(out))
+        folder.write_json(path.name, jsonable(out))
         results[name] = json.loads(path.read_text())
         log.info("%s: wrote %s", name, path)
     write_report(run_dir, r, results)
-    (run_dir / "DONE").write_text("ok\n")
+    folder.finish(checks=list(results))
     return run_dir
 
 

@@ -1,0 +1,65 @@
+"""mpo.run_folder: the one run-folder lifecycle, atomic writes, DONE/FAILED, and mean_se."""
+
+import json
+
+import numpy as np
+import pytest
+
+from mpo.errors import ConfigError
+from mpo.run_folder import (RunFolder, atomic_path, differing_keys, mark_done, mark_failed, mean_se, read_done,
+                            write_json_atomic)
+
+
+def test_lifecycle_and_a_different_recipe_names_its_keys(tmp_path):
+    folder = RunFolder(tmp_path / "run")
+    text = "name: a\nnetwork:\n  kappa: 0.1\n  gamma: 0.9\nlist: [1, 2]\n"
+    assert folder.start(text, kind="test", seed=3)
+    assert json.loads(folder.file("run.json").read_text())["seed"] == 3
+    assert folder.file("resolved_recipe.yaml").read_text() == text
+    assert not folder.done
+    folder.finish(cells=2)
+    done = read_done(folder.path)
+    assert done["status"] == "finished" and done["cells"] == 2
+    assert not folder.start(text)  # finished: nothing to do
+    with pytest.raises(ConfigError) as e:
+        folder.start(text.replace("0.1", "0.2").replace("[1, 2]", "[1, 3]"))
+    msg = str(e.value)
+    assert "network.kappa: 0.1 -> 0.2" in msg and "list.1: 2 -> 3" in msg and "output_dir=" in msg
+
+
+def test_failed_runs_never_look_finished(tmp_path):
+    mark_done(tmp_path)
+    mark_failed(tmp_path, "loss became NaN", stage="1-po", step=7)
+    assert not (tmp_path / "DONE").exists()
+    failed = json.loads((tmp_path / "FAILED").read_text())
+    assert failed["reason"] == "loss became NaN" and failed["step"] == 7
+    mark_done(tmp_path)
+    assert not (tmp_path / "FAILED").exists() and read_done(tmp_path)["status"] == "finished"
+
+
+def test_atomic_writes_leave_nothing_half_written(tmp_path):
+    path = tmp_path / "x.json"
+    write_json_atomic(path, {"a": 1})
+    with pytest.raises(ValueError):
+        write_json_atomic(path, {"a": float("nan")})  # refused: JSON has no NaN
+    assert json.loads(path.read_text()) == {"a": 1}
+    with pytest.raises(RuntimeError):
+        with atomic_path(tmp_path / "y.bin") as tmp:
+            tmp.write_bytes(b"half")
+            raise RuntimeError("interrupted")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["x.json"]
+
+
+def test_mean_se_is_one_definition():
+    x = np.array([1.0, 2.0, 4.0, 7.0])
+    m, se = mean_se(x)
+    assert m == pytest.approx(3.5) and se == pytest.approx(x.std(ddof=1) / 2)
+    assert mean_se([5.0]) == (5.0, None)  # one value: no standard error (JSON null), never 0 or NaN
+    assert mean_se(np.ones((2, 3)))[1] == 0.0
+    with pytest.raises(ValueError):
+        mean_se([])
+
+
+def test_differing_keys_reports_added_and_removed():
+    assert differing_keys({"a": 1, "b": {"c": 2}}, {"a": 1, "b": {"d": 2}}) == ["b.c: removed", "b.d: added"]
+    assert differing_keys([1, 2], [1, 2, 3]) == ["recipe: [1, 2] -> [1, 2, 3]"]
