@@ -5,9 +5,9 @@ rate and, separately, the best length-controlled win rate of each column are in 
 starred (CSV). A missing length-controlled value shows as ``n/a`` with the reason in a note.
 
 A run's labels come, first to last, from ``--label RUN:key=value`` (key: objective, model, dataset),
-from the labels stored by ``mpo eval alpaca --label``, and from the training run's folder:
-``resolved_recipe.yaml`` (``objective.name``, ``model.name_or_path``, the dataset names) and
-``run.json`` (``model.name_or_path``), or ``generation.json`` beside the outputs for the model. Models
+from the labels stored by ``mpo eval alpaca --label``, and from the training run's ``run.json`` (what
+``mpo train`` recorded: its ``labels``, else the last preference stage's objective, the model and the
+training datasets), or ``generation.json`` beside the outputs for the model. Models
 and datasets show by their last path component (``google/gemma-7b`` -> ``gemma-7b``).
 """
 
@@ -86,78 +86,45 @@ def short(name: str) -> str:
     return name.rsplit("/", 1)[-1] if name else name
 
 
-def _read_yaml(path: Path) -> dict:
-    from mpo.recipe import yaml_load
-
+def _read_json(path: Path) -> dict:
     try:
-        doc = yaml_load(path.read_text())
-    except Exception as e:  # yaml errors
-        raise FileFormatError(f"{path}: not valid YAML: {e}") from None
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"{path}: not valid JSON: {e}") from None
     return doc if isinstance(doc, dict) else {}
 
 
-def _names(node) -> list[str]:
-    """Dataset names from a recipe's data section: strings, or mappings with name/path/id."""
-    if isinstance(node, str):
-        return [node]
-    if isinstance(node, list):
-        return [n for x in node for n in _names(x)]
-    if isinstance(node, dict):
-        for k in ("name", "name_or_path", "path", "id", "repo_id"):
-            if isinstance(node.get(k), str):
-                return [node[k]]
-        for k in ("datasets", "dataset", "train", "sources", "mixture"):
-            if k in node:
-                got = _names(node[k])
-                if got:
-                    return got
-    return []
-
-
-def recipe_labels(recipe: dict) -> dict:
-    out = {}
-    obj = recipe.get("objective")
-    if isinstance(obj, str):
-        out["objective"] = obj
-    elif isinstance(obj, dict):
-        name = obj.get("name") or obj.get("file") or obj.get("path")
-        if isinstance(name, str):
-            out["objective"] = name
-            params = obj.get("hyperparameters") or obj.get("params") or {}
-            sched = obj.get("schedule", params.get("schedule") if isinstance(params, dict) else None)
-            if isinstance(sched, dict):
-                sched = sched.get("name")
-            if isinstance(sched, str):
-                out["objective_schedule"] = sched
-    model = recipe.get("model")
-    if isinstance(model, dict) and isinstance(model.get("name_or_path"), str):
+def run_labels(info: dict) -> dict:
+    """Labels of a training run from its ``run.json`` (what ``mpo train`` records): ``labels`` if present,
+    else the objective of its last preference stage (its name and schedule), the model's name and the
+    training datasets' names."""
+    out = {k: v for k, v in (info.get("labels") or {}).items() if isinstance(v, str) and v}
+    objectives = info.get("objectives") or {}
+    stages = [s for s in info.get("stages") or [] if isinstance(s, dict)]
+    po = [s["name"] for s in stages if s.get("kind") == "po" and s.get("name") in objectives]
+    last = objectives.get(po[-1]) if po else (list(objectives.values())[-1] if objectives else None)
+    if "objective" not in out and isinstance(last, dict) and isinstance(last.get("name"), str):
+        out["objective"] = last["name"]
+        sched = (last.get("params") or {}).get("schedule")
+        if isinstance(sched, dict):
+            sched = sched.get("name")
+        if isinstance(sched, str) and last["name"] == "ta_mpo":
+            out["objective_schedule"] = sched
+    model = info.get("model")
+    if "model" not in out and isinstance(model, dict) and isinstance(model.get("name_or_path"), str):
         out["model"] = model["name_or_path"]
-    elif isinstance(model, str):
-        out["model"] = model
-    for key in ("data", "dataset", "datasets"):
-        if key in recipe:
-            names = _names(recipe[key])
-            if names:
-                out["dataset"] = "+".join(short(n) for n in names)
-                break
+    names = info.get("datasets")
+    if "dataset" not in out and isinstance(names, list) and names and all(isinstance(n, str) for n in names):
+        out["dataset"] = "+".join(short(n) for n in names)
     return out
 
 
 def run_folder_labels(run_dir: Path) -> tuple[dict, dict]:
-    labels, sources = {}, {}
-    rr = run_dir / "resolved_recipe.yaml"
-    if rr.is_file():
-        for k, v in recipe_labels(_read_yaml(rr)).items():
-            labels[k], sources[k] = v, str(rr)
     rj = run_dir / "run.json"
-    if "model" not in labels and rj.is_file():
-        try:
-            m = json.loads(rj.read_text()).get("model", {})
-        except json.JSONDecodeError as e:
-            raise FileFormatError(f"{rj}: not valid JSON: {e}") from None
-        if isinstance(m, dict) and isinstance(m.get("name_or_path"), str):
-            labels["model"], sources["model"] = m["name_or_path"], str(rj)
-    return labels, sources
+    if not rj.is_file():
+        return {}, {}
+    labels = run_labels(_read_json(rj))
+    return labels, {k: str(rj) for k in labels}
 
 
 TA_MPO_NUMBER = {"linear": 1, "quadratic": 2, "sigmoid": 3}   # the thesis's (1), (2), (3)
@@ -217,7 +184,7 @@ def resolve_labels(arg: str, summary_path: Path, summary: dict, explicit: dict) 
     missing = [k for k in LABEL_KEYS if not labels.get(k)]
     if missing:
         raise InputError(f"{arg}: no {', '.join(missing)} label found (looked in --label, {summary_path}'s labels, "
-                         f"the run folder's resolved_recipe.yaml and run.json); pass "
+                         f"the run folder's run.json); pass "
                          + " ".join(f"--label {arg}:{k}=..." for k in missing))
     # labels given by the user are shown as given; derived ones by display name / last path component
     out = {"objective": labels["objective"] if "objective" in verbatim else

@@ -6,7 +6,7 @@ import json
 
 import pytest
 
-from eval.report import recipe_labels, write_report
+from eval.report import run_labels, write_report
 from mpo.cli import main
 from mpo.errors import ConfigError, InputError
 
@@ -17,13 +17,13 @@ def _run(root, name, objective, model, dataset, wr, se, lc=None, lcse=None, judg
     run = root / name
     folder = run / "eval" / "alpaca_eval" / judge["name"]
     folder.mkdir(parents=True)
-    (run / "run.json").write_text(json.dumps({"model": {"name_or_path": model, "revision": None,
-                                                        "trust_remote_code": False, "dtype": "bfloat16"},
-                                              "tokenizer": {"name_or_path": model, "chat_template": None}}))
-    if recipe:
-        (run / "resolved_recipe.yaml").write_text(
-            f"kind: llm\nmodel:\n  name_or_path: {model}\nobjective:\n  name: {objective}\n"
-            f"data:\n  datasets:\n    - name: {dataset}\n")
+    info = {"model": {"name_or_path": model, "revision": None, "trust_remote_code": False, "dtype": "bfloat16"},
+            "tokenizer": {"name_or_path": model, "chat_template": None}}
+    if recipe:  # what mpo train records: the stages, their objectives, the training datasets
+        info.update({"stages": [{"name": "sft", "kind": "sft"}, {"name": "po", "kind": "po"}],
+                     "objectives": {"sft": {"name": "sft", "params": {}}, "po": {"name": objective, "params": {}}},
+                     "datasets": [dataset]})
+    (run / "run.json").write_text(json.dumps(info))
     (folder / "summary.json").write_text(json.dumps({
         "complete": True, "generator": name, "win_rate": wr, "standard_error": se, "n_total": 805, "n_draws": 3,
         "length_controlled_winrate": lc, "lc_standard_error": lcse,
@@ -71,7 +71,7 @@ def test_table2_layout_and_best_per_column(table2, tmp_path, capsys):
     best = [(r["objective"], r["model"]) for r in long if r["best_win_rate"] == "True"]
     assert sorted(best) == [("DPO", "gemma-7b"), ("TA-MPO", "Mistral-7B-v0.1"), ("TA-MPO", "gemma-7b")]
     rep = json.loads((out / "report.json").read_text())
-    assert rep["runs"][0]["label_sources"]["objective"].endswith("resolved_recipe.yaml")
+    assert rep["runs"][0]["label_sources"]["objective"].endswith("run.json")
 
 
 def test_explicit_labels_and_missing_ones(tmp_path):
@@ -111,20 +111,20 @@ def test_unjudged_run_says_what_to_do(tmp_path, capsys):
     assert "run `mpo eval alpaca" in capsys.readouterr().err
 
 
-def test_recipe_labels_shapes():
-    assert recipe_labels({"objective": {"name": "ta_mpo", "schedule": {"name": "sigmoid"}},
-                          "model": {"name_or_path": "google/gemma-7b"},
-                          "data": {"datasets": [{"name": "argilla/dpo-mix-7k"}, "HuggingFaceH4/ultrafeedback"]}}) == \
-        {"objective": "ta_mpo", "objective_schedule": "sigmoid", "model": "google/gemma-7b",
-         "dataset": "dpo-mix-7k+ultrafeedback"}
-    # the layout llm/ writes: data.train, objective.params.schedule -> Table 2's TA-MPO (1), (2), (3)
+def test_run_labels_read_what_mpo_train_records():
     from eval.report import display_objective
 
-    lab = recipe_labels({"objective": {"name": "ta_mpo", "params": {"beta": 0.05, "schedule": "quadratic"}},
-                         "data": {"train": [{"name": "argilla/distilabel-capybara-dpo-7k-binarized"}],
-                                  "eval": [{"name": "other/eval-set"}]}})
-    assert lab["dataset"] == "distilabel-capybara-dpo-7k-binarized"
+    info = {"model": {"name_or_path": "google/gemma-7b"},
+            "stages": [{"name": "sft", "kind": "sft"}, {"name": "po", "kind": "po"}],
+            "objectives": {"sft": {"name": "sft", "params": {}},
+                           "po": {"name": "ta_mpo", "params": {"beta": 0.05, "schedule": "quadratic"}}},
+            "datasets": ["argilla/dpo-mix-7k", "HuggingFaceH4/ultrafeedback"]}
+    lab = run_labels(info)
+    assert lab == {"objective": "ta_mpo", "objective_schedule": "quadratic", "model": "google/gemma-7b",
+                   "dataset": "dpo-mix-7k+ultrafeedback"}
     assert display_objective(lab["objective"], lab["objective_schedule"]) == "TA-MPO (2)"
     assert display_objective("simpo") == "SimPO" and display_objective("ta_mpo", "cosine") == "TA-MPO (cosine)"
-    assert recipe_labels({"objective": "dpo", "dataset": "argilla/dpo-mix-7k"}) == {"objective": "dpo",
-                                                                                   "dataset": "dpo-mix-7k"}
+    # labels the run recorded win; an SFT-only run is labelled by its SFT stage
+    assert run_labels({**info, "labels": {"objective": "TA-MPO (mine)"}})["objective"] == "TA-MPO (mine)"
+    sft_only = {"stages": [{"name": "sft", "kind": "sft"}], "objectives": {"sft": {"name": "sft", "params": {}}}}
+    assert run_labels(sft_only) == {"objective": "sft"}
