@@ -22,7 +22,7 @@ import numpy as np
 from . import dnpg
 from .networked import Graph, GlobalModel, NetworkedMDP, decay_bound, measured_decay, ring
 
-Progress = Callable[[int], None] | None
+Progress = Callable[[int], None] | None  # progress_fn(n): n more iterations done (a tqdm bar's update)
 
 
 def _policy_tv(model: GlobalModel, pc: dnpg.PolicyClass, theta: np.ndarray, r: int) -> float:
@@ -49,15 +49,15 @@ def policy_xi(model: GlobalModel, pc: dnpg.PolicyClass, theta: np.ndarray, beta:
 
 
 def run_exact(model: GlobalModel, pc: dnpg.PolicyClass, iterations: int, eta: float, w_radius: float,
-              centralized: bool = False, progress: Progress = None) -> tuple[np.ndarray, list[dict]]:
+              centralized: bool = False, progress_fn: Progress = None) -> tuple[np.ndarray, list[dict]]:
     """Algorithm 1 (or centralized NPG) with exact advantages from theta = 0; the value before each step."""
     theta = dnpg.uniform_parameters(model.mdp, pc)
     curve = []
     for t in range(iterations):
         theta, m = dnpg.exact_iteration(model, pc, theta, eta, w_radius, centralized)
         curve.append({"iteration": t, **m})
-        if progress:
-            progress(1)
+        if progress_fn:
+            progress_fn(1)
     curve.append({"iteration": iterations, "value": dnpg.exact_value(model, pc, theta)})
     return theta, curve
 
@@ -65,7 +65,7 @@ def run_exact(model: GlobalModel, pc: dnpg.PolicyClass, iterations: int, eta: fl
 def run_sampled(mdp: NetworkedMDP, pc: dnpg.PolicyClass, iterations: int, eta: float, w_radius: float,
                 samples: int, seed: int, sgd_step: float | None = None, centralized: bool = False,
                 value_of: Callable[[np.ndarray], float] | None = None,
-                progress: Progress = None) -> tuple[np.ndarray, list[dict], dict]:
+                progress_fn: Progress = None) -> tuple[np.ndarray, list[dict], dict]:
     """Algorithm 1 with Algorithm 2's sampler from theta = 0. ``value_of(theta)`` (e.g. the exact value on a
     small network) is recorded before each step and at the end. Returns theta, the curve and timings."""
     import jax
@@ -84,8 +84,8 @@ def run_sampled(mdp: NetworkedMDP, pc: dnpg.PolicyClass, iterations: int, eta: f
         theta.block_until_ready()
         times.append(time.perf_counter() - t0)
         curve.append({**row, **{k: float(v) for k, v in m.items()}})
-        if progress:
-            progress(1)
+        if progress_fn:
+            progress_fn(1)
     if value_of is not None:
         curve.append({"iteration": iterations, "value": value_of(np.asarray(theta, np.float64))})
     timing = {"first_s": times[0] if times else None,  # includes compilation
@@ -134,7 +134,7 @@ def _rate(x: list[float]) -> float | None:
 
 
 def gap(mdp: NetworkedMDP, radii, iterations: int, eta: float, w_radius: float, sampled_iterations: int,
-        samples: int, seed: int, alphas=None, progress: Progress = None) -> dict:
+        samples: int, seed: int, alphas=None, progress_fn: Progress = None) -> dict:
     """For each radius: Algorithm 1's optimality gap per iteration with exact advantages (and, when
     ``sampled_iterations`` > 0, with the sampler), the final gap, and the localization term of (11)."""
     model = GlobalModel(mdp)
@@ -142,11 +142,11 @@ def gap(mdp: NetworkedMDP, radii, iterations: int, eta: float, w_radius: float, 
     rows = []
     for r in radii:
         pc = dnpg.policy_class(mdp, r, None if alphas is None else alphas[: r + 1])
-        theta, curve = run_exact(model, pc, iterations, eta, w_radius, progress=progress)
+        theta, curve = run_exact(model, pc, iterations, eta, w_radius, progress_fn=progress_fn)
         row = {"radius": r, "exact_gap": [v_star - c["value"] for c in curve], "fit_error": [c.get("fit_error") for c in curve[:-1]]}
         if sampled_iterations:
             _, scurve, timing = run_sampled(mdp, pc, sampled_iterations, eta, w_radius, samples, seed + r,
-                                            value_of=lambda th: dnpg.exact_value(model, pc, th), progress=progress)
+                                            value_of=lambda th: dnpg.exact_value(model, pc, th), progress_fn=progress_fn)
             row["sampled_gap"] = [v_star - c["value"] for c in scurve]
             row["sampled_timing"] = timing
         # (11)'s localization term at the beta best for its Q part; the V part needs the final policy's xi
@@ -175,7 +175,7 @@ def matched_samples(n_agents: int, samples: int, w_radius: float, bound: float, 
 
 def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterations: int, samples: int,
             eta: float, w_radius: float, seed: int, exact_agents=(), centralized_agents=(),
-            max_seconds: float = 120.0, alphas=None, progress: Progress = None) -> dict:
+            max_seconds: float = 120.0, alphas=None, progress_fn: Progress = None) -> dict:
     """Seconds per iteration against K. Decentralized (sampler): every K in ``agents``. Centralized NPG:
     exact on ``exact_agents`` (enumeration), sampled on ``centralized_agents`` at ``matched_samples``;
     a centralized size is skipped once a smaller one took more than ``max_seconds`` per iteration."""
@@ -183,7 +183,7 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
     for k in agents:
         mdp = make_mdp(k)
         pc = dnpg.policy_class(mdp, radius, alphas)
-        _, _, t = run_sampled(mdp, pc, iterations, eta, w_radius, samples, seed, progress=progress)
+        _, _, t = run_sampled(mdp, pc, iterations, eta, w_radius, samples, seed, progress_fn=progress_fn)
         rows.append({"method": "decentralized (sampled)", "agents": k, "samples": samples, **t,
                      "per_agent_s": t["per_iteration_s"] / k})
     too_slow = False
@@ -202,8 +202,8 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
             t0 = time.perf_counter()
             theta, _ = dnpg.exact_iteration(model, pc, theta, eta, w_radius, centralized=True)
             times.append(time.perf_counter() - t0)
-            if progress:
-                progress(1)
+            if progress_fn:
+                progress_fn(1)
         per = float(np.median(times))
         rows.append({"method": "centralized (exact)", "agents": k, "model_build_s": build, "per_iteration_s": per,
                      "per_agent_s": per / k})
@@ -218,7 +218,7 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
             rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n,
                          "skipped": f"a smaller K took > {max_seconds} s"})
             continue
-        _, _, t = run_sampled(mdp, pc, 2, eta, w_radius, n, seed, centralized=True, progress=progress)
+        _, _, t = run_sampled(mdp, pc, 2, eta, w_radius, n, seed, centralized=True, progress_fn=progress_fn)
         rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n, **t,
                      "per_agent_s": t["per_iteration_s"] / k})
         too_slow = t["per_iteration_s"] > max_seconds
@@ -234,18 +234,18 @@ def single_agent(mdp: NetworkedMDP, k: int) -> NetworkedMDP:
     return NetworkedMDP(ring(1), kernel, mdp.reward[k][None], 0.0, mdp.gamma, mdp.initial)
 
 
-def independence(mdp: NetworkedMDP, iterations: int, eta: float, w_radius: float, progress: Progress = None) -> dict:
+def independence(mdp: NetworkedMDP, iterations: int, eta: float, w_radius: float, progress_fn: Progress = None) -> dict:
     """Algorithm 1 (r = 0, exact) on the kappa = 0 network against K single-agent NPG runs: the largest
     parameter and value differences after ``iterations``."""
     if mdp.kappa != 0:
         raise ValueError("independence needs a kappa = 0 network")
     model = GlobalModel(mdp)
     pc = dnpg.policy_class(mdp, 0)
-    theta, curve = run_exact(model, pc, iterations, eta, w_radius, progress=progress)
+    theta, curve = run_exact(model, pc, iterations, eta, w_radius, progress_fn=progress_fn)
     diffs, values = [], []
     for k in range(mdp.n_agents):
         one = single_agent(mdp, k)
-        th1, c1 = run_exact(GlobalModel(one), dnpg.policy_class(one, 0), iterations, eta, w_radius, progress=progress)
+        th1, c1 = run_exact(GlobalModel(one), dnpg.policy_class(one, 0), iterations, eta, w_radius, progress_fn=progress_fn)
         diffs.append(float(np.abs(th1[0] - theta[k]).max()))
         values.append(c1[-1]["value"])
     # the network's value is the mean of its agents' values when they are independent

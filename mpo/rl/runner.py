@@ -103,12 +103,12 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
         if name == "independence":
             net = make_network(r.network, spec.agents, kappa=0.0)
             bar = tqdm(total=spec.iterations * (spec.agents + 1), desc="independence (kappa = 0)", unit="it")
-            out = checks.independence(net, spec.iterations, a.eta, w_radius, progress=bar.update)
+            out = checks.independence(net, spec.iterations, a.eta, w_radius, progress_fn=bar.update)
         elif name == "decay":
             bar = tqdm(total=spec.iterations, desc=f"decay: Algorithm 1 at r = {spec.policy_radius}", unit="it")
             model = nw.GlobalModel(mdp)
             pc = dnpg.policy_class(mdp, spec.policy_radius, _cut(a.alphas, spec.policy_radius))
-            theta, _ = checks.run_exact(model, pc, spec.iterations, a.eta, w_radius, progress=bar.update)
+            theta, _ = checks.run_exact(model, pc, spec.iterations, a.eta, w_radius, progress_fn=bar.update)
             pc0 = dnpg.policy_class(mdp, 0)
             out = checks.decay(mdp, spec.radii, {"uniform": (pc0, dnpg.uniform_parameters(mdp, pc0)),
                                                  f"Algorithm 1 (r = {spec.policy_radius})": (pc, theta)})
@@ -116,14 +116,14 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
             per_radius = spec.iterations + spec.sampled_iterations
             bar = tqdm(total=per_radius * len(spec.radii), desc="gap: Algorithm 1 per radius", unit="it")
             out = checks.gap(mdp, spec.radii, spec.iterations, a.eta, w_radius, spec.sampled_iterations, a.samples,
-                             r.seed, a.alphas, progress=bar.update)
+                             r.seed, a.alphas, progress_fn=bar.update)
             out["samples"] = a.samples
         else:
             bar = tqdm(total=spec.iterations * (len(spec.agents) + len(spec.exact_agents)) + 2 * len(spec.centralized_agents),
                        desc="scaling: seconds per iteration", unit="it")
             out = checks.scaling(lambda k: make_network(r.network, k), spec.agents, spec.radius, spec.iterations,
                                  spec.samples, a.eta, w_radius, r.seed, spec.exact_agents, spec.centralized_agents,
-                                 spec.max_seconds, _cut(a.alphas, spec.radius), progress=bar.update)
+                                 spec.max_seconds, _cut(a.alphas, spec.radius), progress_fn=bar.update)
             out["machine"] = run_info()["machine"]
         bar.close()
         folder.write_json(path.name, jsonable(out))
