@@ -137,6 +137,8 @@ def expand_argv(argv: list[str]) -> list[str]:
 
 
 def register(sub) -> None:
+    from mpo.cli_args import non_negative_int, positive_float, positive_int
+
     p = sub.add_parser("bench", help="the MuJoCo diagnostic bench (TLA, Hopper): mpo bench RECIPE, experts, datasets",
                        description="mpo bench RECIPE runs a comparison (the same as mpo bench run RECIPE).")
     bsub = p.add_subparsers(dest="bench_command", required=True)
@@ -156,12 +158,12 @@ def register(sub) -> None:
     s.add_argument("--task", required=True, help="ant, tla or hopper")
     s.add_argument("--out", help="output folder (default runs/experts/<label or task>)")
     s.add_argument("--label", help="name of the agent in its manifest (e.g. original, target, expert, bad)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=non_negative_int, default=0)
     s.add_argument("--init", metavar="CHECKPOINT", help="start from this checkpoint folder (policy, normaliser, "
                    "value if present) instead of a random policy; e.g. the TLA target from the original agent")
-    s.add_argument("--steps", type=float, help="total environment steps (default: the task's PPO setting)")
-    s.add_argument("--max-wall-minutes", type=float, help="stop cleanly (after a checkpoint) once this is spent")
-    s.add_argument("--episodes", type=int, default=100, help="evaluation episodes per task and engine (default 100)")
+    s.add_argument("--steps", type=positive_float, help="total environment steps (default: the task's PPO setting)")
+    s.add_argument("--max-wall-minutes", type=positive_float, help="stop cleanly (after a checkpoint) once this is spent")
+    s.add_argument("--episodes", type=positive_int, default=100, help="evaluation episodes per task and engine (default 100)")
     s.add_argument("--engines", nargs="+", default=["mujoco", "mjx"], choices=["mujoco", "mjx"])
     s.add_argument("--set", action="append", metavar="KEY=VALUE", help="a PPO setting (repeatable), e.g. num_envs=512")
     s.add_argument("--task-set", action="append", metavar="KEY=VALUE", help="a task parameter, e.g. leg_penalty=2")
@@ -169,10 +171,10 @@ def register(sub) -> None:
 
     s = bsub.add_parser("evaluate", help="evaluate a checkpoint folder; writes returns into its manifest")
     s.add_argument("checkpoint")
-    s.add_argument("--episodes", type=int, default=100)
+    s.add_argument("--episodes", type=positive_int, default=100)
     s.add_argument("--engines", nargs="+", default=["mujoco", "mjx"], choices=["mujoco", "mjx"])
     s.add_argument("--tasks", nargs="+", help="tasks to evaluate on (default: the checkpoint's related tasks)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=non_negative_int, default=0)
     s.set_defaults(fn=cmd_evaluate)
 
     s = bsub.add_parser("tasks", help="list the bench's tasks and their parameters")

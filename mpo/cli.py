@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 from . import landscape
+from .cli_args import finite_float, fraction, positive_float, positive_int
 from .errors import ConfigError, MPOError
 from .mirror_maps import MAPS
 from .links import LINKS
@@ -96,6 +97,9 @@ def cmd_objectives(args) -> int:
 
 
 def cmd_plot_objective(args) -> int:
+    if args.points < 2 or not args.range[0] < args.range[1]:
+        raise ConfigError(f"--points {args.points} --range {args.range[0]:g} {args.range[1]:g}: need at least 2 points "
+                          "and LO < HI")
     obj = resolve_objective(args.objective, parse_overrides(args.overrides))
     out = Path(args.out or f"{Path(args.objective).stem}_gradient.png")
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -170,12 +174,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("objective", help="an objective name (see `mpo objectives`) or an objective file (.json)")
     s.add_argument("overrides", nargs="*", help="hyper-parameters as key=value (YAML values)")
     s.add_argument("--out", help="PNG path (default: <objective>_gradient.png); a .json beside it records how")
-    s.add_argument("--range", nargs=2, type=float, default=(-14.0, -8.0), metavar=("LO", "HI"),
-                   help="log-likelihood range of both axes (default: -14 -8, as Figure 5)")
-    s.add_argument("--points", type=int, default=121, help="grid points per axis")
-    s.add_argument("--ref", type=float, default=None, help="reference log-likelihood of both (default: mid-range)")
-    s.add_argument("--length", type=float, default=1.0, help="length of both completions (default: 1)")
-    s.add_argument("--progress", type=float, default=0.5, help="training progress t for TA-MPO (default: 0.5)")
+    s.add_argument("--range", nargs=2, type=finite_float, default=(-14.0, -8.0), metavar=("LO", "HI"),
+                   help="log-likelihood range of both axes, LO < HI (default: -14 -8, as Figure 5)")
+    s.add_argument("--points", type=positive_int, default=121, help="grid points per axis (at least 2)")
+    s.add_argument("--ref", type=finite_float, default=None, help="reference log-likelihood of both (default: mid-range)")
+    s.add_argument("--length", type=positive_float, default=1.0, help="length of both completions (default: 1)")
+    s.add_argument("--progress", type=fraction, default=0.5, help="training progress t in [0, 1] for TA-MPO (default: 0.5)")
     s.add_argument("--log", action="store_true", help="logarithmic colour scale")
     s.set_defaults(fn=cmd_plot_objective)
 

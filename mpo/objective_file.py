@@ -31,9 +31,13 @@ def read_objective_file(path) -> dict:
     """The whole document (objective and metadata), validated."""
     path = Path(path)
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FileFormatError(f"{path}: no such objective file") from None
+    except IsADirectoryError:
+        raise FileFormatError(f"{path}: is a folder; give the objective's .json file") from None
+    except UnicodeDecodeError as e:
+        raise FileFormatError(f"{path}: not UTF-8 text ({e.reason}); objective files are UTF-8 JSON") from None
     except json.JSONDecodeError as e:
         raise FileFormatError(f"{path}: not valid JSON ({e.msg} at line {e.lineno}); objective files are JSON") from None
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
@@ -42,6 +46,12 @@ def read_objective_file(path) -> dict:
         raise FileFormatError(f"{path}: objective file version {doc.get('version')!r}, this version reads {VERSION}")
     if "objective" not in doc:
         raise FileFormatError(f"{path}: missing the 'objective' entry")
+    from .recipe import first_non_finite
+
+    bad = first_non_finite(doc["objective"], "objective")
+    if bad:  # Python's json reads NaN and Infinity; an objective made of them would train to NaN
+        raise FileFormatError(f"{path}: {bad}: NaN or infinity; an objective file holds finite numbers only "
+                              "(write it again with mpo.save_objective from a finite objective)")
     return doc
 
 

@@ -293,13 +293,13 @@ def _check(tp, value, where: str, source: str):
     return value
 
 
-def _first_non_finite(data, where: str = ""):
+def first_non_finite(data, where: str = ""):
     """The key path of the first NaN or infinite number in nested data, or None."""
     if isinstance(data, float) and not math.isfinite(data):
         return where or "recipe"
     items = data.items() if isinstance(data, Mapping) else enumerate(data) if isinstance(data, list) else ()
     for k, v in items:
-        found = _first_non_finite(v, f"{where}.{k}" if where else str(k))
+        found = first_non_finite(v, f"{where}.{k}" if where else str(k))
         if found:
             return found
     return None
@@ -308,7 +308,7 @@ def _first_non_finite(data, where: str = ""):
 def build(schema, data, source: str, where: str = ""):
     """An instance of the dataclass ``schema`` from ``data``, every key and value checked."""
     if not where and isinstance(data, Mapping):
-        bad = _first_non_finite(data)
+        bad = first_non_finite(data)
         if bad:
             raise fail(source, bad, "expected a finite number, got NaN or infinity (no recipe value may be; "
                                     "where a key allows no limit, write null)")

@@ -99,3 +99,22 @@ def test_front_ends_register_through_entry_points():
 
     assert {"llm.cli", "eval.cli", "bench_mujoco.cli", "mpo.rl.cli"} <= set(command_modules())
     assert {"llm", "mujoco", "rl"} <= set(kinds())
+
+
+@pytest.mark.parametrize("argv,message", [
+    (["plot-objective", "dpo", "--points", "0"], "--points: expected an integer >= 1"),
+    (["plot-objective", "dpo", "--progress", "1.5"], "--progress: expected a number in [0, 1]"),
+    (["plot-objective", "dpo", "--length", "-1"], "--length: expected a number > 0"),
+    (["plot-objective", "dpo", "--range", "nan", "1"], "--range: expected a finite number"),
+    (["bench", "evaluate", "x", "--episodes", "0"], "--episodes: expected an integer >= 1"),
+    (["bench", "experts", "--task", "ant", "--steps", "-5"], "--steps: expected a number > 0"),
+])
+def test_out_of_range_options_exit_2(argv, message, capsys):
+    with pytest.raises(SystemExit) as e:
+        main(argv)
+    assert e.value.code == 2 and message in capsys.readouterr().err
+
+
+def test_plot_range_must_be_increasing(capsys, tmp_path):
+    assert main(["plot-objective", "dpo", "--range", "-8", "-14", "--out", str(tmp_path / "x.png")]) == 2
+    assert "LO < HI" in capsys.readouterr().err

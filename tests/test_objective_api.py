@@ -165,3 +165,38 @@ def test_objective_describe_and_replace():
     obj = mpo.objective("dpo", beta=0.2)
     assert "beta=0.2" in obj.describe()
     assert obj.replace(beta=0.5).params["beta"] == 0.5 and obj.params["beta"] == 0.2
+
+
+def test_objective_files_with_non_finite_numbers_are_refused(tmp_path):
+    from mpo.errors import FileFormatError
+
+    obj = mpo.learned_objective("orpo", lam=0.1)
+    path = mpo.save_objective(obj, tmp_path / "found.json")
+    doc = json.loads(path.read_text())
+    doc["objective"]["params"]["lam"] = float("nan")
+    path.write_text(json.dumps(doc))  # Python writes NaN, and would read it back
+    with pytest.raises(FileFormatError, match=r"objective.params.lam: NaN or infinity"):
+        mpo.load_objective(path)
+    flat = mpo.save_objective(obj, tmp_path / "w.json")
+    text = flat.read_text()
+    doc = json.loads(text)
+
+    def poison(node):  # the first learned weight anywhere becomes Infinity
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if isinstance(v, list) and v and isinstance(v[0], (int, float)):
+                    v[0] = float("inf")
+                    return True
+                if poison(v):
+                    return True
+        return False
+
+    assert poison(doc["objective"])
+    flat.write_text(json.dumps(doc))
+    with pytest.raises(FileFormatError, match="NaN or infinity"):
+        mpo.load_objective(flat)
+    with pytest.raises(FileFormatError, match="is a folder"):
+        mpo.load_objective(tmp_path)
+    (tmp_path / "latin1.json").write_bytes('{"format": "mpo-objective", "x": "caf\xe9"}'.encode("latin-1"))
+    with pytest.raises(FileFormatError, match="not UTF-8"):
+        mpo.load_objective(tmp_path / "latin1.json")
