@@ -177,8 +177,9 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
             eta: float, w_radius: float, seed: int, exact_agents=(), centralized_agents=(),
             max_seconds: float = 120.0, alphas=None, progress_fn: Progress = None) -> dict:
     """Seconds per iteration against K. Decentralized (sampler): every K in ``agents``. Centralized NPG:
-    exact on ``exact_agents`` (enumeration), sampled on ``centralized_agents`` at ``matched_samples``;
-    a centralized size is skipped once a smaller one took more than ``max_seconds`` per iteration."""
+    exact on ``exact_agents`` (enumeration; skipped after a size that took more than ``max_seconds`` per
+    iteration), sampled on ``centralized_agents`` at ``matched_samples`` (skipped, with the prediction
+    recorded, when the last measured size predicts more than ``max_seconds`` per iteration)."""
     rows = []
     for k in agents:
         mdp = make_mdp(k)
@@ -209,19 +210,23 @@ def scaling(make_mdp: Callable[[int], NetworkedMDP], agents, radius: int, iterat
                      "per_agent_s": per / k})
         too_slow = per > max_seconds
         del model
-    too_slow = False
+    last = None  # (K, samples, seconds per iteration) of the last centralized sampled size measured
     for k in centralized_agents:
         mdp = make_mdp(k)
         pc = dnpg.policy_class(mdp, radius, alphas)
         n = matched_samples(k, samples, w_radius, pc.feature_bound, mdp.gamma)
-        if too_slow:
-            rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n,
-                         "skipped": f"a smaller K took > {max_seconds} s"})
-            continue
+        if last is not None:
+            # one draw simulates K agents and the joint SGD step touches K blocks: cost ~ samples x K
+            predicted = last[2] * (n / last[1]) * (k / last[0])
+            if predicted > max_seconds:
+                rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n,
+                             "predicted_per_iteration_s": predicted, "predicted_per_agent_s": predicted / k,
+                             "skipped": f"predicted {predicted:.0f} s per iteration > max_seconds {max_seconds:g}"})
+                continue
         _, _, t = run_sampled(mdp, pc, 2, eta, w_radius, n, seed, centralized=True, progress_fn=progress_fn)
         rows.append({"method": "centralized (sampled, matched eps_stat)", "agents": k, "samples": n, **t,
                      "per_agent_s": t["per_iteration_s"] / k})
-        too_slow = t["per_iteration_s"] > max_seconds
+        last = (k, n, t["per_iteration_s"])
     return {"radius": radius, "iterations": iterations, "rows": rows}
 
 

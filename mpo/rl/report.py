@@ -71,7 +71,9 @@ def tables(recipe, results: dict) -> str:
                 "|---|---|---|---|---|---|"]
         for row in d["rows"]:
             if "skipped" in row:
-                out.append(f"| {row['method']} | {row['agents']} | {row.get('samples', '-')} | skipped: {row['skipped']} | | |")
+                pred = row.get("predicted_per_agent_s")
+                out.append(f"| {row['method']} | {row['agents']} | {row.get('samples', '-')} | skipped: {row['skipped']} | "
+                           + (f"({_num(pred)} predicted) | |" if pred is not None else " | |"))
                 continue
             out.append(f"| {row['method']} | {row['agents']} | {row.get('samples', '-')} | "
                        f"{_num(row['per_iteration_s'])} | {_num(row['per_agent_s'])} | {_num(row.get('first_s'))} |")
@@ -136,7 +138,13 @@ def plots(run_dir: Path, results: dict) -> list[Path]:
         for method in dict.fromkeys(row["method"] for row in d["rows"]):
             rows = [row for row in d["rows"] if row["method"] == method and "skipped" not in row]
             if rows:
-                ax.plot([row["agents"] for row in rows], [row["per_agent_s"] for row in rows], "o-", label=method)
+                (line,) = ax.plot([row["agents"] for row in rows], [row["per_agent_s"] for row in rows], "o-",
+                                  label=method)
+                pred = [row for row in d["rows"] if row["method"] == method and "predicted_per_agent_s" in row]
+                if pred:
+                    ax.plot([rows[-1]["agents"]] + [row["agents"] for row in pred],
+                            [rows[-1]["per_agent_s"]] + [_f(row["predicted_per_agent_s"]) for row in pred], "x:",
+                            color=line.get_color(), label=f"{method}, predicted (not run)")
         ax.set_xscale("log", base=2)
         ax.set_yscale("log")
         ax.set_xlabel("agents K")

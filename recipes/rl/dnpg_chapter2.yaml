@@ -34,5 +34,5 @@ checks:
     iterations: 3
     samples: 1000
     exact_agents: [2, 4, 6, 8]
-    centralized_agents: [2, 4, 8]
+    centralized_agents: [2, 4, 8, 16]
     max_seconds: 300
