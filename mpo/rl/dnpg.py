@@ -119,7 +119,7 @@ def feature_dot(pc: PolicyClass, w, pos, probs, a, xp=np):
     """phi_k(s, a_k) . w_k for every agent: (..., K). ``probs`` (..., K, nA), ``a`` (..., K)."""
     alphas = xp.asarray(pc.alphas)
     rows = _gather(w, pos, xp)  # (..., K, R, nA)
-    taken = xp.take_along_axis(rows, a[..., None, None] * xp.ones_like(pos[..., :1]), axis=-1)[..., 0]
+    taken = xp.take_along_axis(rows, xp.broadcast_to(a[..., None, None], rows.shape[:-1] + (1,)), axis=-1)[..., 0]
     expected = (rows * probs[..., None, :]).sum(-1)
     return ((taken - expected) * alphas).sum(-1)
 

@@ -321,35 +321,25 @@ class GlobalModel:
         return float(self.mu @ v)
 
 
-def max_difference_outside(values: np.ndarray, n_agents: int, n_local: int, keep: np.ndarray) -> float:
-    """max |x(z) - x(z~)| over pairs z, z~ that agree on the agents in ``keep``: ``values`` is indexed by
-    global index tuples of ``n_local`` values per agent in C order; axes of agents outside ``keep`` are
-    the ones that may differ. Works for V (one axis per agent) and, applied on a (state..., action...)
-    reshape, for Q."""
-    x = values.reshape((n_local,) * n_agents)
-    outside = tuple(int(i) for i in np.flatnonzero(~keep))
-    if not outside:
-        return 0.0
-    return float((x.max(axis=outside) - x.min(axis=outside)).max())
+def _spread(x: np.ndarray, axes: tuple[int, ...]) -> float:
+    """max over the kept axes of (max - min over ``axes``): the largest difference between entries that
+    agree on every axis not in ``axes``."""
+    return float((x.max(axis=axes) - x.min(axis=axes)).max()) if axes else 0.0
 
 
 def measured_decay(model: GlobalModel, values: dict, radii) -> dict:
-    """Definition 4.4 and 4.5 measured: for each r, max_k max |Q_k(s,a) - Q_k(s~,a~)| over pairs equal on
+    """Definitions 4.4 and 4.5 measured: for each r, max_k max |Q_k(s,a) - Q_k(s~,a~)| over pairs equal on
     N^r_k (states and actions), and the same for V_k over states."""
     mdp = model.mdp
     k, ns, na = mdp.n_agents, mdp.n_states, mdp.n_actions
     q_diff, v_diff = [], []
     for r in radii:
-        within = mdp.graph.distances <= r
         qd = vd = 0.0
         for agent in range(k):
-            keep = within[agent]
-            q = values["q"][:, :, agent].reshape((ns,) * k + (na,) * k)
-            # one axis per agent for states and for actions: keep both of the agents in N^r_k
-            axes = tuple(np.flatnonzero(~keep)) + tuple(k + np.flatnonzero(~keep))
-            if axes:
-                qd = max(qd, float((q.max(axis=axes) - q.min(axis=axes)).max()))
-            vd = max(vd, max_difference_outside(values["v"][:, agent], k, ns, keep))
+            outside = tuple(int(j) for j in np.flatnonzero(mdp.graph.distances[agent] > r))
+            q = values["q"][:, :, agent].reshape((ns,) * k + (na,) * k)  # one axis per agent's state, then action
+            qd = max(qd, _spread(q, outside + tuple(k + j for j in outside)))
+            vd = max(vd, _spread(values["v"][:, agent].reshape((ns,) * k), outside))
         q_diff.append(qd)
         v_diff.append(vd)
     return {"radius": list(radii), "q": q_diff, "v": v_diff}
