@@ -1,0 +1,173 @@
+"""The one evolution-strategy driver (evosax underneath) that every search uses: objectives on the bench
+(``mpo discover``) and mirror maps in ``mpo.rl``.
+
+    spec = StrategySpec("open_es", population=256, sigma=0.03, sigma_decay=0.999, learning_rate=0.02)
+    result = search(fitness, x0, spec, generations=256, seed=0, folder="runs/discover/x")
+
+``fitness(population, keys) -> (P,)`` scores a (P, d) population; higher is better (the driver negates
+it for evosax, which minimises). ``keys[i]`` is the member's random key, and with antithetic sampling
+(Open-ES: member i pairs with i + P/2) both members of a pair get the same key, so a pair differs
+only in its perturbation's sign (common random numbers). A non-finite fitness (a diverged member)
+becomes the worst of its generation, is counted in the statistics and does not stop the search.
+
+With ``folder``, every generation appends its statistics to ``generations.jsonl`` (best, mean,
+median, worst, sigma, non-finite count, wall seconds) and checkpoints the strategy's state
+(``es_state.npz``: the state's leaves, never a pickle) with the generation and the key; calling
+``search`` again on the folder resumes there and ends where an uninterrupted search ends.
+
+Table 7 of the MPO chapter is ``StrategySpec()``'s defaults: Open-ES with 128 antithetic pairs, sigma
+0.03 decaying by 0.999 per generation, Adam at 0.02, centred-rank fitness shaping.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Literal
+
+import numpy as np
+
+from .errors import ConfigError, FileFormatError
+from .run_folder import atomic_path
+
+STRATEGIES = ("open_es", "snes", "sep_cma_es")
+
+
+@dataclass(frozen=True)
+class StrategySpec:
+    name: Literal["open_es", "snes", "sep_cma_es"] = "open_es"
+    population: int = 256
+    sigma: float = 0.03  # initial standard deviation of the perturbations
+    sigma_decay: float = 0.999  # per generation (Open-ES)
+    learning_rate: float = 0.02  # Adam's, on the estimated gradient (Open-ES)
+
+    def __post_init__(self):
+        if self.name not in STRATEGIES:
+            raise ConfigError(f"strategy: expected one of {', '.join(STRATEGIES)}, got {self.name!r}")
+        if self.population < 2 or (self.name == "open_es" and self.population % 2):
+            raise ConfigError(f"population: expected an even number >= 2 (antithetic pairs), got {self.population}")
+        if not (self.sigma > 0 and 0 < self.sigma_decay <= 1 and self.learning_rate > 0):
+            raise ConfigError("sigma, learning_rate: expected numbers > 0; sigma_decay: a number in (0, 1]")
+
+
+@dataclass
+class SearchResult:
+    mean: np.ndarray  # the strategy's mean after the last generation: the search's answer
+    generations: list[dict]  # per-generation statistics (this call's and, when resumed, the earlier ones)
+
+
+def make_strategy(spec: StrategySpec, x0):
+    """The evosax strategy and its parameters for ``spec``, around the flat solution ``x0``."""
+    import jax.numpy as jnp
+    import optax
+    from evosax.algorithms import SNES, Open_ES, Sep_CMA_ES
+
+    x0 = jnp.asarray(x0, jnp.float32)
+    if spec.name == "open_es":
+        es = Open_ES(spec.population, x0, use_antithetic_sampling=True, optimizer=optax.adam(spec.learning_rate),
+                     std_schedule=optax.exponential_decay(spec.sigma, 1, spec.sigma_decay))
+        return es, es.default_params
+    if spec.name == "snes":
+        es = SNES(spec.population, x0)
+        return es, es.default_params.replace(std_init=spec.sigma)
+    es = Sep_CMA_ES(spec.population, x0)
+    return es, es.default_params.replace(std_init=spec.sigma)
+
+
+def member_keys(key, spec: StrategySpec):
+    """One key per member; antithetic partners (i, i + P/2) share theirs under Open-ES."""
+    import jax
+    import jax.numpy as jnp
+
+    if spec.name == "open_es":
+        half = jax.random.split(key, spec.population // 2)
+        return jnp.concatenate([half, half])
+    return jax.random.split(key, spec.population)
+
+
+def _save_state(path: Path, state, generation: int, key) -> None:
+    import jax
+
+    leaves = jax.tree_util.tree_leaves(state)
+    arrays = {f"leaf_{i:04d}": np.asarray(x) for i, x in enumerate(leaves)}
+    arrays["generation"] = np.asarray(generation)
+    arrays["key"] = np.asarray(jax.random.key_data(key))
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **arrays)
+
+
+def _load_state(path: Path, template):
+    import jax
+    import jax.numpy as jnp
+
+    with np.load(path, allow_pickle=False) as z:
+        leaves, treedef = jax.tree_util.tree_flatten(template)
+        if sum(k.startswith("leaf_") for k in z.files) != len(leaves):
+            raise FileFormatError(f"{path}: a checkpoint of another strategy or problem size; use another folder")
+        restored = [jnp.asarray(z[f"leaf_{i:04d}"], dtype=jnp.asarray(t).dtype) for i, t in enumerate(leaves)]
+        return (jax.tree_util.tree_unflatten(treedef, restored), int(z["generation"]),
+                jax.random.wrap_key_data(jnp.asarray(z["key"])))
+
+
+def generation_stats(fitness: np.ndarray, sigma, wall_s: float, generation: int) -> dict:
+    finite = fitness[np.isfinite(fitness)]
+    stat = (lambda f: float(f(finite))) if finite.size else (lambda f: None)
+    return {"generation": generation, "best": stat(np.max), "mean": stat(np.mean), "median": stat(np.median),
+            "worst": stat(np.min), "non_finite": int(fitness.size - finite.size),
+            "sigma": float(np.mean(np.asarray(sigma))), "wall_s": round(wall_s, 3)}
+
+
+def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: int = 0, folder=None,
+           on_generation: Callable[[int, np.ndarray, dict], None] | None = None,
+           show_progress: bool = True) -> SearchResult:
+    """Run (or resume, from ``folder``) ``generations`` generations; see the module docstring.
+    ``on_generation(generation, mean, stats)`` runs after each (e.g. to write the current mean as a file)."""
+    import jax
+    import jax.numpy as jnp
+
+    es, params = make_strategy(spec, x0)
+    key = jax.random.key(seed)
+    key, init_key = jax.random.split(key)
+    state = es.init(init_key, jnp.asarray(x0, jnp.float32), params)
+    start, history = 0, []
+    folder = Path(folder) if folder is not None else None
+    if folder is not None:
+        folder.mkdir(parents=True, exist_ok=True)
+        ckpt, log_path = folder / "es_state.npz", folder / "generations.jsonl"
+        if ckpt.exists():
+            state, start, key = _load_state(ckpt, state)
+            if log_path.exists():  # keep the lines of the generations the checkpoint holds
+                history = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()][:start]
+    ask, tell = jax.jit(es.ask), jax.jit(es.tell)
+    bar = None
+    if show_progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=generations, initial=start, unit="gen", desc=f"{spec.name} x{spec.population}")
+    for g in range(start, generations):
+        t0 = time.perf_counter()
+        key, k_ask, k_eval, k_tell = jax.random.split(key, 4)
+        population, state = ask(k_ask, state, params)
+        fit = np.asarray(fitness(population, member_keys(k_eval, spec)), dtype=np.float64)
+        if fit.shape != (spec.population,):
+            raise ValueError(f"fitness returned shape {fit.shape}, expected ({spec.population},)")
+        worst = np.min(fit[np.isfinite(fit)]) if np.isfinite(fit).any() else 0.0
+        shaped = np.where(np.isfinite(fit), fit, worst - 1.0)  # a diverged member ranks last
+        state, _ = tell(k_tell, population, -jnp.asarray(shaped, jnp.float32), state, params)  # evosax minimises
+        stats = generation_stats(fit, getattr(state, "std", 0.0), time.perf_counter() - t0, g)
+        history.append(stats)
+        if folder is not None:
+            _save_state(folder / "es_state.npz", state, g + 1, key)
+            with atomic_path(folder / "generations.jsonl") as tmp:
+                tmp.write_text("".join(json.dumps(h) + "\n" for h in history))
+        if on_generation is not None:
+            on_generation(g, np.asarray(es.get_mean(state)), stats)
+        if bar is not None:
+            bar.set_postfix(best=stats["best"], mean=stats["mean"])
+            bar.update(1)
+    if bar is not None:
+        bar.close()
+    return SearchResult(np.asarray(es.get_mean(state)), history)
