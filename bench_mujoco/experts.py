@@ -100,7 +100,8 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
     from brax.training.agents.ppo import train as ppo
     from tqdm import tqdm
 
-    from mpo.provenance import run_info, write_json_atomic
+    from mpo.provenance import run_info
+    from mpo.run_folder import write_json_atomic
 
     from . import mjx_env, policy as pol
 
@@ -205,7 +206,7 @@ def evaluate_into_manifest(folder, episodes: int = 100, engines=("mujoco", "mjx"
                            tasks=None, modes=("stochastic", "deterministic")) -> dict:
     """Evaluate the checkpoint in ``folder`` on each related task and engine; write the returns into its
     manifest (key ``returns``: task -> engine -> mode -> mean, se, n, mean_length)."""
-    from mpo.provenance import write_json_atomic
+    from mpo.run_folder import write_json_atomic
 
     from . import evaluate, policy as pol
 

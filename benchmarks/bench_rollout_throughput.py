@@ -154,7 +154,8 @@ def main(argv=None) -> int:
     ratio = rows["raw"] / rows["policy"]
     print(f"policy-in-the-loop / raw rollout = {ratio:.3f} (goal >= 0.7: {'met' if ratio >= 0.7 else 'NOT met'})")
     if args.json:
-        from mpo.provenance import run_info, write_json_atomic
+        from mpo.provenance import run_info
+        from mpo.run_folder import write_json_atomic
 
         write_json_atomic(args.json, run_info(benchmark="rollout_throughput", task=task.name, batch=n, steps=T,
                                               nthread=args.nthread, figures=figures))

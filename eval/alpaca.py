@@ -33,7 +33,10 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from mpo.errors import ConfigError, InputError
-from mpo.provenance import run_info, write_json_atomic
+from mpo.provenance import run_info
+from mpo.run_folder import write_json_atomic
+
+from mpo.inputs import child_path
 
 from . import official
 from .judges import load_judge
@@ -240,7 +243,7 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     if lc_mode == "require" and lc_path is None:
         raise InputError(f"the length-controlled win rate was required but cannot be computed: {lc_reason}")
 
-    out = Path(out_dir) if out_dir is not None else model_path.parent / "alpaca_eval" / jd.name
+    out = Path(out_dir) if out_dir is not None else child_path(model_path.parent / "alpaca_eval", jd.name, "judge name")
     jd.write(out)
     cache = out / f"annotations_cache_{jd.digest[:12]}.json"
 

@@ -77,12 +77,11 @@ def cmd_generate(args) -> int:
 
     if bool(args.run) == bool(args.model):
         raise ConfigError("mpo eval generate: pass exactly one of --run RUN_DIR or --model NAME_OR_PATH")
+    from mpo.inputs import read_text
+
     template = None
     if args.chat_template:
-        try:
-            template = Path(args.chat_template).read_text()
-        except FileNotFoundError:
-            raise ConfigError(f"--chat-template {args.chat_template}: no such file") from None
+        template = read_text(args.chat_template, "--chat-template")
     if args.run:
         if args.adapter or args.revision or args.tokenizer:
             raise ConfigError("--adapter, --revision and --tokenizer come from the run folder with --run; "
@@ -133,6 +132,16 @@ def cmd_generate(args) -> int:
 def cmd_alpaca(args) -> int:
     from .alpaca import format_summary, judge_outputs
 
+    if isinstance(args.seed, int) and not 0 <= args.seed < 2**32:
+        from mpo.errors import ConfigError
+
+        raise ConfigError(f"--seed must be an integer in [0, 2**32), got {args.seed}")
+    for opt in ("reference", "official_set"):
+        v = getattr(args, opt)
+        if v and v != "official" and Path(v).is_dir():
+            from mpo.errors import InputError
+
+            raise InputError(f"--{opt.replace('_', '-')} {v} is a folder, expected a file")
     outputs, run_dir = _outputs_of(args.target)
     summary = judge_outputs(
         outputs, reference=args.reference, judge=args.judge, out_dir=args.out, judge_model=args.judge_model,
@@ -149,8 +158,12 @@ def cmd_alpaca(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from mpo.errors import ConfigError
+
     from .report import write_report
 
+    if not 0 <= args.digits <= 10:
+        raise ConfigError(f"--digits must be an integer in [0, 10], got {args.digits}")
     res = write_report(args.runs, args.out, judge=args.judge, label_args=args.label or (), digits=args.digits,
                        title=args.title, allow_mixed=args.allow_mixed)
     print(res["markdown"])

@@ -31,7 +31,11 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 from mpo.errors import ConfigError, FileFormatError, InputError
-from mpo.provenance import run_info, write_json_atomic
+from mpo.provenance import run_info
+from mpo.run_folder import write_json_atomic
+
+from llm.checks import check_adapter_folder, check_model_source, check_tokenizer_source
+from mpo.inputs import check_range
 
 from .records import json_safe, sha256_file, sha256_text, write_records_json
 
@@ -71,14 +75,19 @@ class GenerationSettings:
     merge_adapter: bool = True              # merge LoRA into the weights before generating (faster)
 
     def check(self) -> None:
-        if self.max_new_tokens < 1:
-            raise ConfigError(f"--max-new-tokens must be at least 1, got {self.max_new_tokens}")
-        if self.batch_size < 1:
-            raise ConfigError(f"--batch-size must be at least 1, got {self.batch_size}")
-        if self.do_sample and not (self.temperature > 0):
-            raise ConfigError(f"--temperature must be > 0 when sampling, got {self.temperature}")
-        if not 0 < self.top_p <= 1:
-            raise ConfigError(f"--top-p must be in (0, 1], got {self.top_p}")
+        """Every setting in its range, whether or not it is used (a wrong value is a wrong command)."""
+        for key, option in (("max_new_tokens", "--max-new-tokens"), ("batch_size", "--batch-size")):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ConfigError(f"{option} must be an integer >= 1, got {v!r}")
+        for key, option in (("top_k", "--top-k"), ("seed", "--seed")):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ConfigError(f"{option} must be an integer >= 0, got {v!r}")
+        if self.seed >= 2**32:
+            raise ConfigError(f"--seed must be below 2**32, got {self.seed}")
+        check_range(self.temperature, "--temperature", low=0, low_open=True, allow_none=False)
+        check_range(self.top_p, "--top-p", low=0, high=1, low_open=True, allow_none=False)
 
 
 # -- the training-run folder contract ---------------------------------------------------------------
@@ -134,6 +143,10 @@ def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = 
     tok_name = _get(doc, "tokenizer.name_or_path", src, str, required=False) or name
     tok_template = _get(doc, "tokenizer.chat_template", src, str, required=False)
     status = doc.get("status")
+    if status == "failed" or (run_dir / "FAILED").exists():
+        why = (doc.get("failure") or {}).get("reason", "see its FAILED file")
+        raise InputError(f"{src}: the training run failed ({str(why)[:200]}); there are no trained weights to "
+                         f"evaluate. Fix the recipe and train again into another output_dir")
     if status is not None and status != "done" and not (run_dir / "DONE").exists():
         raise ConfigError(f"{src}: the training run is unfinished (status {status!r}, no DONE marker); finish it "
                           f"with `mpo train RECIPE` (it resumes), or evaluate a stage's adapter with --model "
@@ -151,6 +164,8 @@ def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = 
     elif not (adapter / "adapter_config.json").is_file():
         raise FileFormatError(f"{adapter}: no adapter_config.json; a training run folder holds its LoRA adapter "
                               f"saved with save_pretrained in adapter/ (or pass --model and --adapter)")
+    else:
+        check_adapter_folder(adapter, f"{run_dir}: adapter")
     return ModelSpec(
         name_or_path=name, revision=revision, trust_remote_code=trust_remote_code, dtype=dtype or run_dtype,
         adapter=str(adapter) if adapter is not None else None,
@@ -186,10 +201,14 @@ def load_tokenizer(spec: ModelSpec):
     from transformers import AutoTokenizer
 
     src = spec.tokenizer or spec.name_or_path
+    check_tokenizer_source(src, "--tokenizer" if spec.tokenizer and not spec.run_dir else "the tokenizer")
     try:
         tok = AutoTokenizer.from_pretrained(src, revision=spec.tokenizer_revision,
                                             trust_remote_code=spec.trust_remote_code)
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, KeyError) as e:
+        if "custom code" in str(e) or "trust_remote_code" in str(e):
+            raise ConfigError(f"the tokenizer {src!r} needs code from the model repository; read it, then pass "
+                              f"--trust-remote-code if you trust it") from None
         raise InputError(f"could not load the tokenizer {src!r}: {str(e).splitlines()[0][:300]} (offline? pass a "
                          f"local folder, or the run's tokenizer/)") from None
     if spec.chat_template is not None:
@@ -208,11 +227,18 @@ def load_tokenizer(spec: ModelSpec):
 def load_model(spec: ModelSpec, device: str, merge_adapter: bool = True):
     from transformers import AutoModelForCausalLM
 
+    check_model_source(spec.name_or_path, "--model" if not spec.run_dir else f"{spec.run_dir}: model",
+                       spec.trust_remote_code, remote_fix="pass --trust-remote-code")
+    if spec.adapter:
+        check_adapter_folder(spec.adapter, "--adapter" if not spec.run_dir else f"{spec.run_dir}: adapter")
     try:
         model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, revision=spec.revision,
                                                      trust_remote_code=spec.trust_remote_code,
                                                      dtype=torch_dtype(spec.dtype))
-    except (OSError, ValueError) as e:
+    except (OSError, ValueError, KeyError) as e:
+        if "custom code" in str(e) or "trust_remote_code" in str(e):
+            raise ConfigError(f"the model {spec.name_or_path!r} needs code from the model repository; read it, then "
+                              f"pass --trust-remote-code if you trust it") from None
         raise InputError(f"could not load the model {spec.name_or_path!r}: {str(e).splitlines()[0][:300]} "
                          f"(offline? pass a local folder)") from None
     if spec.adapter:
@@ -311,6 +337,12 @@ def generate_outputs(spec: ModelSpec, instructions: Sequence[dict], out_dir, set
     from tqdm.auto import tqdm
 
     settings.check()
+    check_model_source(spec.name_or_path, "--model" if not spec.run_dir else f"{spec.run_dir}: model",
+                       spec.trust_remote_code, remote_fix="pass --trust-remote-code")
+    if spec.adapter:  # before anything is written: a pickled or missing adapter is refused here
+        check_adapter_folder(spec.adapter, "--adapter" if not spec.run_dir else f"{spec.run_dir}: adapter")
+    check_tokenizer_source(spec.tokenizer or spec.name_or_path, "--tokenizer" if spec.tokenizer and not spec.run_dir
+                           else "the tokenizer")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     final, partial, meta_path = out_dir / OUTPUTS_FILE, out_dir / PARTIAL_FILE, out_dir / META_FILE

@@ -16,12 +16,12 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import os
-import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
 from mpo.errors import FileFormatError, InputError
+from mpo.inputs import existing_file, read_text
+from mpo.run_folder import json_safe, write_text_atomic
 
 log = logging.getLogger("eval.records")
 
@@ -46,39 +46,6 @@ def sha256_text(text: str) -> str:
     return hashlib.sha256(text.encode("utf-8")).hexdigest()
 
 
-def write_text_atomic(path, text: str) -> Path:
-    """Write text to a temporary file beside ``path`` and rename it (no half-written file left)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
-
-
-def json_safe(value):
-    """NaN/inf and numpy scalars to plain JSON values (None for NaN), recursively."""
-    import math
-
-    if isinstance(value, dict):
-        return {str(k): json_safe(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [json_safe(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        try:
-            value = value.item()
-        except (ValueError, TypeError):
-            pass
-    if isinstance(value, float) and (math.isnan(value) or math.isinf(value)):
-        return None
-    return value
-
-
 def write_records_json(path, records: Sequence[dict]) -> Path:
     """AlpacaEval's format: an indented JSON list of records, written atomically."""
     return write_text_atomic(path, json.dumps(json_safe(list(records)), indent=2, ensure_ascii=False) + "\n")
@@ -91,10 +58,13 @@ def _read_rows(path: Path) -> list:
     suffix = path.suffix.lower()
     if suffix not in FORMATS:
         raise FileFormatError(f"{path}: unsupported file type {suffix!r}; use one of {', '.join(FORMATS)}")
+    if suffix == ".parquet":
+        existing_file(path, "input file")
+    else:
+        text = read_text(path, "input file")  # a folder, a missing file or another encoding: refused, named
     try:
         if suffix == ".json":
-            with open(path, encoding="utf-8") as f:
-                data = json.load(f)
+            data = json.loads(text)
             if isinstance(data, dict):
                 # {"instructions": [...]} or {"data": [...]} wrappers are common; accept one list value
                 lists = [v for v in data.values() if isinstance(v, list)]
@@ -107,17 +77,21 @@ def _read_rows(path: Path) -> list:
             return data
         if suffix == ".jsonl":
             rows = []
-            with open(path, encoding="utf-8") as f:
-                for i, line in enumerate(f, 1):
-                    if line.strip():
-                        try:
-                            rows.append(json.loads(line))
-                        except json.JSONDecodeError as e:
-                            raise FileFormatError(f"{path}: line {i} is not valid JSON: {e}") from None
+            for i, line in enumerate(text.splitlines(), 1):
+                if line.strip():
+                    try:
+                        rows.append(json.loads(line))
+                    except json.JSONDecodeError as e:
+                        raise FileFormatError(f"{path}: line {i} is not valid JSON: {e}") from None
             return rows
+        import io
+
         import pandas as pd
 
-        df = pd.read_csv(path, keep_default_na=False) if suffix == ".csv" else pd.read_parquet(path)
+        try:
+            df = pd.read_csv(io.StringIO(text), keep_default_na=False) if suffix == ".csv" else pd.read_parquet(path)
+        except (ValueError, OSError) as e:  # pandas' ParserError is a ValueError; pyarrow's errors too
+            raise FileFormatError(f"{path}: not a readable {suffix[1:]} file: {str(e).splitlines()[0][:200]}") from None
         return df.to_dict(orient="records")
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None

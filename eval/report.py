@@ -22,9 +22,9 @@ from pathlib import Path
 from typing import Sequence
 
 from mpo.errors import ConfigError, FileFormatError, InputError, nearest
-from mpo.provenance import run_info, write_json_atomic
+from mpo.provenance import run_info
+from mpo.run_folder import write_json_atomic, write_text_atomic
 
-from .records import write_text_atomic
 
 log = logging.getLogger("eval.report")
 

@@ -12,6 +12,10 @@ def cmd_train(args) -> int:
 
     recipe = load_recipe(args.recipe, args.overrides)  # validated before anything heavy loads
     if args.dry_run:
+        from mpo.inputs import path_name
+        from .recipe import resolved as _resolved
+
+        path_name(_resolved(recipe, args.recipe).name, "name", "it names the run and its default output_dir")
         from mpo.recipe import dump_yaml
 
         from .recipe import resolved

@@ -6,7 +6,9 @@ import importlib.util
 import logging
 from pathlib import Path
 
-from mpo.errors import ConfigError
+from mpo.errors import ConfigError, InputError
+
+from mpo.inputs import read_text
 
 from .recipe import CHAT_TEMPLATES, LLMRecipe, ModelSpec, PeftSpec, TokenizerSpec
 
@@ -22,15 +24,29 @@ def resolve_chat_template(spec: TokenizerSpec, tokenizer) -> str | None:
         return CHAT_TEMPLATES[t]
     if "{%" in t or "{{" in t:
         return t
-    return Path(t).expanduser().read_text()
+    return read_text(Path(t).expanduser(), "tokenizer.chat_template")
+
+
+def _load_error(e: Exception, what: str, name: str, remote_key: str) -> Exception:
+    """A loading failure of transformers as a project error naming the key and the fix."""
+    msg = str(e).strip().splitlines()[0][:300] if str(e).strip() else type(e).__name__
+    if "trust_remote_code" in str(e) or "custom code" in str(e):
+        return ConfigError(f"{what}: {name} needs code from the model repository; read that code first, then set "
+                           f"{remote_key}: true if you trust it, or use a model transformers supports natively")
+    return InputError(f"{what}: could not load {name!r}: {msg} (a Hub id needs the network or the HF cache; a "
+                      f"local folder must hold what save_pretrained writes)")
 
 
 def load_tokenizer(spec: TokenizerSpec, model: ModelSpec):
     from transformers import AutoTokenizer
 
-    tok = AutoTokenizer.from_pretrained(spec.name_or_path or model.name_or_path,
-                                        revision=spec.revision if spec.name_or_path else model.revision,
-                                        trust_remote_code=model.trust_remote_code)
+    name = spec.name_or_path or model.name_or_path
+    try:
+        tok = AutoTokenizer.from_pretrained(name, revision=spec.revision if spec.name_or_path else model.revision,
+                                            trust_remote_code=model.trust_remote_code)
+    except (OSError, ValueError, KeyError) as e:
+        raise _load_error(e, "tokenizer.name_or_path" if spec.name_or_path else "model.name_or_path", name,
+                          "model.trust_remote_code") from None
     template = resolve_chat_template(spec, tok)
     if template is not None:
         tok.chat_template = template
@@ -79,7 +95,10 @@ def load_model(spec: ModelSpec):
         kwargs["quantization_config"] = q
         if torch.cuda.is_available():  # 4-bit weights are placed as they load: on this process's GPU
             kwargs["device_map"] = {"": PartialState().local_process_index}
-    model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, **kwargs)
+    try:
+        model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, **kwargs)
+    except (OSError, ValueError, KeyError) as e:
+        raise _load_error(e, "model.name_or_path", spec.name_or_path, "model.trust_remote_code") from None
     if q is not None:
         from peft import prepare_model_for_kbit_training
 

@@ -10,6 +10,7 @@ Run folder (``output_dir``; layout documented in docs/llm.md, read by ``mpo eval
     RUN_DIR/stages/<i>-<name>/adapter/ + DONE                  each finished stage
     RUN_DIR/adapter/               the final LoRA adapter (RUN_DIR/model/ for full fine-tuning)
     RUN_DIR/DONE                   written last: the run is complete
+    RUN_DIR/FAILED                 instead of DONE when a loss or gradient norm became non-finite
 
 Folders are written under a temporary name and renamed; run.json and DONE markers are written
 atomically. A run folder without ``DONE`` is unfinished: running the same recipe again resumes it
@@ -26,11 +27,15 @@ import os
 import shutil
 from pathlib import Path
 
-from mpo.errors import ConfigError, nearest
-from mpo.provenance import check_same_recipe, run_info, write_json_atomic
+from mpo.errors import ConfigError, NonFiniteError, nearest
+from mpo.inputs import path_name, read_text
+from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
+from mpo.run_folder import (check_same_recipe, is_done, mark_done, mark_failed, read_done, write_json_atomic,
+                            write_text_atomic)
 
-from .recipe import LLMRecipe, load_recipe, resolved
+from .checks import check_adapter_folder, check_model_source, check_tokenizer_source
+from .recipe import CHAT_TEMPLATES, LLMRecipe, load_recipe, resolved
 
 log = logging.getLogger("llm")
 
@@ -106,9 +111,7 @@ class MetricsLog:
             if row.get("stage_index", -1) > self.index:
                 continue
             keep.append(line)
-        tmp = self.path.with_name(self.path.name + ".tmp")
-        tmp.write_text("".join(x + "\n" for x in keep))
-        os.replace(tmp, self.path)
+        write_text_atomic(self.path, "".join(x + "\n" for x in keep))
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -168,18 +171,23 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     elif overrides:
         raise ConfigError("train(): overrides apply to a recipe file; apply them before validating a recipe object")
     r = resolved(recipe, source)
+    path_name(r.name, "name", "it names the run (and its default output_dir runs/llm/<name>); set name: to a "
+                              "plain name, or output_dir: to the folder you want")
     run_dir = Path(r.output_dir)
     text = dump_yaml(r)
 
-    # Everything is validated; from here on the heavy stack loads.
-    from accelerate import PartialState
-    from transformers import set_seed
-
-    if (run_dir / "DONE").exists():
+    # A finished run returns here, before torch, transformers or TRL are imported.
+    if is_done(run_dir):
         check_same_recipe(run_dir, text)
         log.info("%s is complete already (remove it or choose another output_dir to train again)", run_dir)
         return run_dir
     check_same_recipe(run_dir, text)
+    refuse_failed(run_dir)
+    preflight(r, source)  # model, tokenizer, adapter and chat template files: before anything heavy loads
+
+    # Everything is validated; from here on the heavy stack loads.
+    from accelerate import PartialState
+    from transformers import set_seed
 
     from .data import build_data, is_conversational_dataset
     from .model import load_model, load_tokenizer, lora_config, model_record
@@ -194,25 +202,28 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     state = PartialState()
     main = state.is_main_process
 
-    if main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "resolved_recipe.yaml.tmp").write_text(text)
-        os.replace(run_dir / "resolved_recipe.yaml.tmp", run_dir / "resolved_recipe.yaml")
-
+    # Tokenizer and data are checked before the run folder is written: bad rows leave nothing behind.
     set_seed(r.seed)
     tokenizer = load_tokenizer(r.tokenizer, r.model)
-    train_ds, eval_ds = build_data(r.data, r.seed)
+    data_stats: dict = {}
+    train_ds, eval_ds = build_data(r.data, r.seed, data_stats)
     if is_conversational_dataset(train_ds) and tokenizer.chat_template is None:
         raise ConfigError("tokenizer.chat_template: the data is conversational but the tokenizer has no chat "
                           "template; set tokenizer.chat_template (zephyr, chatml, a Jinja string or a .jinja file)")
 
+    if main:
+        write_text_atomic(run_dir / "resolved_recipe.yaml", text)
+
     record = model_record(r, tokenizer.chat_template)
+    dropped = sum(d["identical_dropped"] for part in data_stats.values() for d in part.values())
     info = {**record, "name": r.name, "seed": r.seed, "status": "running",
             "objectives": {r.stages[i].name: objectives[i].to_dict() for i in range(len(r.stages))},
             "stages": [{"name": s.name, "kind": s.kind, "dir": str(stage_dirs[i].relative_to(run_dir))}
                        for i, s in enumerate(r.stages)],
             "weights": "adapter" if r.peft is not None else "model",
-            "data": {"train_rows": len(train_ds), "eval_rows": len(eval_ds) if eval_ds is not None else 0}}
+            "datasets": [d.name for d in r.data.train],  # the training mixture's names (mpo eval report's labels)
+            "data": {"train_rows": len(train_ds), "eval_rows": len(eval_ds) if eval_ds is not None else 0,
+                     "identical_pairs_dropped": dropped, "datasets": data_stats}}
     if main:
         write_json_atomic(run_dir / "run.json", run_info(command="train", **info))
         tok_dir = run_dir / "tokenizer"
@@ -229,15 +240,16 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     summaries = []
     for i, st in enumerate(r.stages):
         sdir = stage_dirs[i]
-        if (sdir / "DONE").exists():
+        if is_done(sdir):
             log.info("stage %s: finished earlier, loading its result", st.name)
             model = _load_stage_result(model, sdir, r)
-            summaries.append(json.loads((sdir / "DONE").read_text()))
+            summaries.append(read_done(sdir))
             continue
         obj = objectives[i]
         args = configs[i]
         mlog = MetricsLog(run_dir / "metrics.jsonl", st.name, i, enabled=main)
         resume = last_complete_checkpoint(sdir / "checkpoints")
+        step = None
         if resume is not None:
             step = json.loads((resume / CHECKPOINT_COMPLETE).read_text()).get("global_step", 0)
             log.info("stage %s: resuming from %s", st.name, resume)
@@ -256,18 +268,25 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=train_ds, eval_dataset=eval_ds,
                              processing_class=tokenizer, peft_config=peft_config,
                              callbacks=[mlog.callback, *callbacks], objective=obj)
-        result = trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
+        try:
+            trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
+        except NonFiniteError as e:
+            if main:
+                record_failure(run_dir, info, st.name, i, trainer.state.global_step + 1, str(e))
+            raise
         model = trainer.model
         if is_peft_model(model) and "ref" in model.peft_config:
             model.delete_adapter("ref")  # the reference copy of this stage; the next stage makes its own
+        totals = trainer.stage_totals()  # the whole stage, also when it was resumed
         summary = {"stage": st.name, "global_step": trainer.state.global_step, "max_steps": trainer.state.max_steps,
-                   "train_loss": result.training_loss, "objective": obj.to_dict(),
-                   "reference_forward_passes": trainer.reference_forward_passes}
+                   "train_loss": trainer.stage_train_loss(), "objective": obj.to_dict(),
+                   "reference_forward_passes": totals["reference_forward_passes"],
+                   "resumed_from_step": step if resume is not None else None}
         if eval_ds is not None:
             summary["eval"] = trainer.evaluate()
         _save_weights(trainer, sdir / ("adapter" if r.peft is not None else "model"), main)
         if main:
-            write_json_atomic(sdir / "DONE", summary)
+            mark_done(sdir, **summary)
         state.wait_for_everyone()
         summaries.append(summary)
         del trainer
@@ -280,10 +299,53 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         _replace_dir(tmp, final)
         write_json_atomic(run_dir / "run.json", run_info(command="train", **{**info, "status": "done",
                                                                              "stages_done": summaries}))
-        write_json_atomic(run_dir / "DONE", {"status": "done", "stages": [s["stage"] for s in summaries]})
+        mark_done(run_dir, stages=[s["stage"] for s in summaries])
     state.wait_for_everyone()
     log.info("run complete: %s", run_dir)
     return run_dir
+
+
+# ---------------------------------------------------------------------------------------------------
+# Checks before the run, and a failed run
+# ---------------------------------------------------------------------------------------------------
+
+FAILED = "FAILED"
+
+
+def preflight(r: LLMRecipe, source: str | None = None) -> None:
+    """The files a run reads, checked before anything heavy loads (``llm.checks``)."""
+    at = f"{source}: " if source else ""
+    check_model_source(r.model.name_or_path, f"{at}model.name_or_path", r.model.trust_remote_code,
+                       remote_fix="set model.trust_remote_code: true")
+    if r.tokenizer.name_or_path:
+        check_tokenizer_source(r.tokenizer.name_or_path, f"{at}tokenizer.name_or_path")
+    if r.model.adapter is not None:
+        check_adapter_folder(r.model.adapter, f"{at}model.adapter")
+    t = r.tokenizer.chat_template
+    if t is not None and t != "model" and t not in CHAT_TEMPLATES and "{%" not in t and "{{" not in t:
+        read_text(t, f"{at}tokenizer.chat_template")
+
+
+def refuse_failed(run_dir: Path) -> None:
+    """A run folder marked FAILED is not resumed (it would fail again) nor taken for a finished run."""
+    marker = run_dir / FAILED
+    if marker.exists():
+        try:
+            why = json.loads(marker.read_text()).get("reason", "")
+        except (OSError, ValueError):
+            why = ""
+        raise ConfigError(f"{marker}: this run failed ({why[:300]}); it is neither resumed nor used. Change the "
+                          f"recipe (see the error) and train into another output_dir, or delete {run_dir} to "
+                          f"start it again")
+
+
+def record_failure(run_dir: Path, info: dict, stage: str, index: int, step: int, error: str) -> None:
+    """Record a failed run: FAILED (``mpo.run_folder.mark_failed``) and run.json status "failed"; no DONE."""
+    where = {"stage": stage, "stage_index": index, "step": step}
+    mark_failed(run_dir, error, **where)
+    write_json_atomic(run_dir / "run.json", run_info(command="train", **{**info, "status": "failed",
+                                                                         "failure": {"reason": error, **where}}))
+    log.error("run failed: %s (recorded in %s)", error, run_dir / FAILED)
 
 
 def _save_weights(trainer, final: Path, main: bool):
@@ -322,7 +384,7 @@ def load_trained(run_dir, device: str | None = None):
     from .model import torch_dtype
 
     run_dir = Path(run_dir)
-    if not (run_dir / "DONE").exists():
+    if not is_done(run_dir):
         raise ConfigError(f"{run_dir}: not a finished run (no DONE marker)")
     info = json.loads((run_dir / "run.json").read_text())
     tok = AutoTokenizer.from_pretrained(str(run_dir / "tokenizer"))

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 from pathlib import Path
 from typing import Any
 from unittest import mock
@@ -39,7 +40,12 @@ from trl.trainer import dpo_trainer as _dpo_module
 import mpo
 from mpo.errors import ConfigError
 
+from mpo.errors import NonFiniteError
+
 log = logging.getLogger("llm")
+
+NON_FINITE_FIX = ("Lower the stage's learning_rate (or the objective's beta), keep training.max_grad_norm > 0, or "
+                  "train in fp32/bf16 rather than fp16")
 
 _NON_MODEL_KEYS = {"completion_mask", "ref_chosen_logps", "ref_rejected_logps"}
 
@@ -120,6 +126,66 @@ class MPOTrainer(DPOTrainer):
             # TRL copied the starting adapter as the reference; a reference-free objective never reads it.
             self.model.delete_adapter("ref")
         self.reference_forward_passes = 0  # counted, so tests and benchmarks can see what ran
+        self._step_loss = 0.0  # this optimizer step's loss, summed over its micro-batches
+        self._totals_of = None  # the TrainerState the stage totals were last read from
+
+    # ------------------------------------------------------------------------------------------------
+    # Whole-stage totals. They live in ``state.stateful_callbacks[STAGE_TOTALS]``, so every checkpoint's
+    # trainer_state.json holds them as of its step and a resumed stage continues them: its final
+    # train_loss, reference pass count and num_tokens are those of the whole stage, as if uninterrupted.
+    STAGE_TOTALS = "MPOStageTotals"
+
+    def stage_totals(self) -> dict:
+        """{"loss_sum", "steps", "reference_forward_passes", "num_tokens"} of the stage so far (resumes included)."""
+        store = self.state.stateful_callbacks
+        entry = store.get(self.STAGE_TOTALS)
+        if not isinstance(entry, dict) or "attributes" not in entry:
+            entry = store[self.STAGE_TOTALS] = {"args": {}, "attributes": {
+                "loss_sum": 0.0, "steps": 0, "reference_forward_passes": 0, "num_tokens": 0}}
+        totals = entry["attributes"]
+        if self._totals_of is not self.state:  # a new or resumed state: continue its token count
+            self._totals_of = self.state
+            self._total_train_tokens = int(totals.get("num_tokens", 0))
+        return totals
+
+    def stage_train_loss(self) -> float | None:
+        """The mean optimizer-step loss of the whole stage (what an uninterrupted run reports)."""
+        t = self.stage_totals()
+        return t["loss_sum"] / t["steps"] if t["steps"] else None
+
+    def _where(self) -> str:
+        return f"stage {self.args.run_name or '?'}, step {self.state.global_step + 1} of {self.state.max_steps}"
+
+    def training_step(self, model, inputs, num_items_in_batch=None):
+        loss = super().training_step(model, inputs, num_items_in_batch)
+        self._step_loss = self._step_loss + loss.detach().float()
+        return loss
+
+    def _get_grad_norm(self, model, grad_norm=None):
+        # Called once per optimizer step, on every process, before optimizer.step(): a non-finite
+        # gradient norm stops the run here, before it reaches the weights.
+        grad_norm = super()._get_grad_norm(model, grad_norm=grad_norm)
+        if grad_norm is not None:
+            g = float(grad_norm.item() if hasattr(grad_norm, "item") else grad_norm)
+            if not math.isfinite(g):
+                raise NonFiniteError(f"{self._where()}: the gradient norm is not finite ({g}); the weights were not "
+                                     f"updated with it. {NON_FINITE_FIX}")
+        step_loss = self._step_loss
+        if isinstance(step_loss, torch.Tensor) and self.accelerator.num_processes > 1:
+            step_loss = self.accelerator.reduce(step_loss.reshape(1), reduction="mean")
+        totals = self.stage_totals()
+        totals["loss_sum"] += float(step_loss.item() if isinstance(step_loss, torch.Tensor) else step_loss)
+        totals["steps"] += 1
+        totals["num_tokens"] = int(self._total_train_tokens)
+        self._step_loss = 0.0
+        return grad_norm
+
+    def log(self, logs, *args, **kwargs):
+        if "train_loss" in logs and "train_runtime" in logs:  # the stage's closing line: report the whole stage
+            loss = self.stage_train_loss()
+            if loss is not None:
+                logs = {**logs, "train_loss": loss}
+        return super().log(logs, *args, **kwargs)
 
     # ------------------------------------------------------------------------------------------------
     def progress(self) -> float:
@@ -133,11 +199,14 @@ class MPOTrainer(DPOTrainer):
         if self.precompute_ref_logps:
             return inputs["ref_chosen_logps"], inputs["ref_rejected_logps"]
         self.reference_forward_passes += 1
+        self.stage_totals()["reference_forward_passes"] += 1
         return self.compute_ref_log_probs(self.ref_model if self.ref_model is not None else self.model, inputs)
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         mode = "train" if self.model.training else "eval"
         obj = self.objective
+        if mode == "train":
+            self.stage_totals()  # after a resume: continue the stage's token count before logging it
         gather = self.accelerator.gather_for_metrics
 
         model_kwargs = {k: v for k, v in inputs.items() if k not in _NON_MODEL_KEYS}
@@ -165,6 +234,15 @@ class MPOTrainer(DPOTrainer):
                               progress)
         terms = obj.terms(batch)
         loss = terms["loss"].mean()
+        if mode == "train":
+            # NaN/inf losses would be dropped from the logs by transformers (shown as 0.0) and trained on:
+            # stop at the first one, on every process together.
+            finite = torch.isfinite(loss.detach()).reshape(1).float()
+            if self.accelerator.num_processes > 1:
+                finite = self.accelerator.reduce(finite, reduction="min")
+            if not bool(finite.item()):
+                raise NonFiniteError(f"{self._where()}: the loss is not finite ({loss.item()}; objective "
+                                     f"{obj.name}). {NON_FINITE_FIX}")
 
         if self.aux_loss_enabled:
             aux_loss = outputs.aux_loss

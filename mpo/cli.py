@@ -24,7 +24,8 @@ from .mirror_maps import MAPS
 from .links import LINKS
 from .objective_file import load_objective
 from .objectives import SPECS, Objective, objective
-from .provenance import run_info, write_json_atomic
+from .provenance import run_info
+from .run_folder import write_json_atomic
 from .recipe import parse_key_values
 
 log = logging.getLogger("mpo")

@@ -18,6 +18,10 @@ class InputError(MPOError, ValueError):
     """A batch or dataset row that lacks what the computation needs, or has the wrong shape."""
 
 
+class NonFiniteError(MPOError):
+    """A training loss or gradient norm became NaN or infinite; the run is stopped and marked failed."""
+
+
 class FileFormatError(MPOError, ValueError):
     """A file on disk that is not in the documented format."""
 

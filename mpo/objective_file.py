@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 from .errors import ConfigError, FileFormatError
 from .objectives import Objective, objective_from_dict
-from .provenance import write_json_atomic
+from .run_folder import write_json_atomic
 
 FORMAT, VERSION = "mpo-objective", 1
 

@@ -50,9 +50,24 @@ def atomic_path(path) -> Iterator[Path]:
 
 
 def write_text_atomic(path, text: str) -> Path:
+    """UTF-8 text, written to a temporary file and renamed."""
     with atomic_path(path) as tmp:
-        tmp.write_text(text)
+        tmp.write_text(text, encoding="utf-8")
     return Path(path)
+
+
+def json_safe(value):
+    """Plain JSON values, recursively: numpy scalars and arrays to Python, NaN to None (missing), and
+    +-infinity to the strings "inf" and "-inf" (a bound that does not exist is not a missing number)."""
+    if isinstance(value, Mapping):
+        return {str(k): json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [json_safe(v) for v in value]
+    if hasattr(value, "tolist") and not isinstance(value, (str, bytes)):
+        return json_safe(value.tolist())
+    if isinstance(value, float) and not math.isfinite(value):
+        return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
+    return value
 
 
 def write_json_atomic(path, doc: Mapping[str, Any]) -> Path:

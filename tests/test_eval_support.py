@@ -99,7 +99,11 @@ def make_run(folder: Path, base: Path, objective: str = "dpo", dataset: str = "a
     (folder / "run.json").write_text(json.dumps({
         "model": {"name_or_path": str(base), "revision": None, "trust_remote_code": False, "dtype": "float32"},
         "tokenizer": {"name_or_path": str(base), "chat_template": None},
-        "name": folder.name, "status": "done", "weights": "adapter"}))
+        "name": folder.name, "status": "done", "weights": "adapter",
+        # as llm/runner.py records them (read by mpo eval report)
+        "objectives": {"po": {"name": objective, "params": {"beta": 0.05}}},
+        "stages": [{"name": "po", "kind": "po", "dir": "stages/0-po"}], "datasets": [dataset],
+        **({"labels": {"model": base_name}} if base_name else {})}))
     # as llm/runner.py writes it (data.train: a list of datasets; objective.params)
     (folder / "resolved_recipe.yaml").write_text(
         f"kind: llm\nname: {folder.name}\nmodel:\n  name_or_path: {base_name or base}\n"

@@ -36,6 +36,7 @@ from typing import Callable
 
 import yaml
 
+from mpo.inputs import child_path, path_name, read_text
 from mpo.errors import ConfigError, FileFormatError, nearest
 
 HERE = Path(__file__).resolve().parent
@@ -83,7 +84,8 @@ class Judge:
         """Write the config (prompt copied beside it) to ``out_dir/judge/<name>/`` for AlpacaEval to load."""
         from ..records import write_text_atomic
 
-        out = Path(out_dir) / "judge" / self.name
+        out = child_path(Path(out_dir) / "judge", self.name, f"judge name (in {self.source})",
+                         "rename the judge config's top-level key")
         copied = write_text_atomic(out / self.prompt_name, self.prompt)
         cfg = {**self.config, "prompt_template": str(copied.resolve())}
         header = (f"# Resolved by `mpo eval alpaca` from {self.source} ({self.origin})\n"
@@ -169,13 +171,15 @@ def load_judge(judge: str, model: str | None = None, base_url: str | None = None
 
     path, origin = _find_config(judge)
     try:
-        doc = yaml.safe_load(path.read_text())
+        doc = yaml.safe_load(read_text(path, "--judge"))
     except yaml.YAMLError as e:
         raise FileFormatError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(doc, dict) or len(doc) != 1 or not isinstance(next(iter(doc.values())), dict):
         raise FileFormatError(f"{path}: a judge config holds exactly one annotator: {{name: {{prompt_template: ..., "
                               f"fn_completions: ..., ...}}}} (pools of annotators are not supported here)")
     name, cfg = next(iter(doc.items()))
+    path_name(name, f"{path}: the judge's name (its top-level key)",
+              "it names the folders <out>/judge/<name>/ and alpaca_eval/<name>/; rename the key")
     cfg = copy.deepcopy(cfg)
     where = f"{path}: {name}"
     if model is not None:
@@ -195,7 +199,7 @@ def load_judge(judge: str, model: str | None = None, base_url: str | None = None
     if prompt_path is None:
         raise ConfigError(f"{where}.prompt_template: {template!r} is not a file beside the config, in "
                           f"{HERE} or in alpaca_eval's evaluators_configs; give an existing path")
-    prompt = prompt_path.read_text(encoding="utf-8")
+    prompt = read_text(prompt_path, f"{where}.prompt_template")
     for key in ("{instruction}", "{output_1}", "{output_2}"):
         if key not in prompt:
             raise ConfigError(f"{prompt_path}: the judge prompt lacks the placeholder {key}")

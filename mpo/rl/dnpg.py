@@ -238,7 +238,7 @@ def make_sampled_iteration(mdp: NetworkedMDP, pc: PolicyClass, n_samples: int, e
     import jax
     import jax.numpy as jnp
 
-    k, ns, na, g = mdp.n_agents, mdp.n_states, mdp.n_actions, mdp.gamma
+    k, na, g = mdp.n_agents, mdp.n_actions, mdp.gamma
     bound = pc.feature_bound * (math.sqrt(k) if centralized else 1.0)
     radius = w_radius * (math.sqrt(k) if centralized else 1.0)
     lr = sgd_step if sgd_step is not None else corollary_step_size(radius, bound, g, n_samples)

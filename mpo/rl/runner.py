@@ -22,11 +22,10 @@ import logging
 import math
 from pathlib import Path
 
-import numpy as np
 
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml, load
-from mpo.run_folder import RunFolder
+from mpo.run_folder import RunFolder, json_safe
 
 from .recipe import NetworkSpec, RLRecipe, n_agents, resolved
 
@@ -54,22 +53,6 @@ def make_network(n: NetworkSpec, n_agents_override: int | None = None, kappa: fl
                                  n.seed, n.concentration)
 
 
-def jsonable(x):
-    """Plain JSON: numpy scalars to Python, non-finite floats to the strings "inf", "-inf" and "nan"."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        x = float(x)
-        return x if math.isfinite(x) else ("nan" if math.isnan(x) else ("inf" if x > 0 else "-inf"))
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
-
-
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
     """Run every check the recipe names; returns the run folder."""
     r = resolved(recipe)
@@ -85,7 +68,7 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     from .report import write_report
 
     mdp = make_network(r.network)
-    folder.write_json("network.json", jsonable({
+    folder.write_json("network.json", json_safe({
         "graph": mdp.graph.name, "agents": mdp.n_agents, "n_states": mdp.n_states, "n_actions": mdp.n_actions,
         "kappa": mdp.kappa, "gamma": mdp.gamma, "dobrushin": nw.dobrushin_matrix(mdp), "rho_at_beta_0": nw.rho(mdp, 0.0),
         "assumption_4_1_at_beta_0": mdp.gamma * nw.rho(mdp, 0.0) < 1}))
@@ -126,7 +109,7 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
                                  spec.max_seconds, _cut(a.alphas, spec.radius), progress_fn=bar.update)
             out["machine"] = run_info()["machine"]
         bar.close()
-        folder.write_json(path.name, jsonable(out))
+        folder.write_json(path.name, json_safe(out))
         results[name] = json.loads(path.read_text())
         log.info("%s: wrote %s", name, path)
     write_report(run_dir, r, results)
