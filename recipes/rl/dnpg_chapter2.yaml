@@ -27,7 +27,7 @@ algorithm:
 checks:
   independence: {agents: 4, iterations: 20}
   decay: {radii: [0, 1, 2, 3, 4], policy_radius: 1, iterations: 50}
-  gap: {radii: [0, 1, 2, 3], iterations: 100, sampled_iterations: 15}
+  gap: {radii: [0, 1, 2, 3], iterations: 300, sampled_iterations: 15}
   scaling:
     agents: [4, 16, 64, 256, 1024, 2048]
     radius: 1
