@@ -16,9 +16,22 @@ the judge always prefers the higher return). Three settings:
 
 ``base`` and every ``noisy`` setting share one trajectory pool (noise changes labels, not trajectories);
 ``mixed`` has its own pool. Everything is drawn from ``numpy.random.SeedSequence(seed)`` children, so a
-dataset is a function of (task, agents, rows, length, temperature, seed): the same recipe and seed give
-the same bytes. Trajectories come from the native engine (``bench_mujoco.native``) with stochastic
-policies, so two trajectories from one start state differ.
+dataset is a function of (task, agents, rows, length, temperature, seed) and of the mujoco and numpy
+versions: the same recipe and seed give the same bytes, on this machine and on other x86-64 machines
+with AVX2 and FMA, the same glibc (MuJoCo calls its libm) and the same versions (docs/bench.md,
+"Reproducibility"). What makes that hold:
+
+* the policies run ``policy.forward_reproducible`` (IEEE basic operations in a fixed order), not BLAS
+  and numpy's SIMD functions, whose last bits depend on the CPU and which MuJoCo's chaotic dynamics
+  grow into different trajectories;
+* each trajectory draws its action noise from its own slot of one draw per step for all of the batch's
+  environments, so a trajectory that ended differently elsewhere does not shift the others' noise;
+* ``mujoco.rollout`` steps each environment on one thread from its own state: the thread count
+  (``nthread``) does not change a bit (tests/test_bench_reproducibility.py);
+* the judge uses ``policy.tanh_reproducible``.
+
+Trajectories come from the native engine (``bench_mujoco.native``) with stochastic policies, so two
+trajectories from one start state differ.
 
 On disk (one folder per pool, under the cache; docs/bench.md):
 
@@ -58,6 +71,15 @@ log = logging.getLogger("bench_mujoco.dataset")
 
 FORMAT = "mpo-bench-dataset/1"
 GOOD, BAD = 0, 1
+# What produced a pool's bytes besides its spec; part of the cache key, so that a pool rolled by other
+# code or another mujoco/numpy version is not reused. Bump it when generate_pool's output changes.
+GENERATOR = "reproducible-forward/2"
+
+
+def _versions() -> str:
+    import mujoco
+
+    return f"{GENERATOR} mujoco {mujoco.__version__} numpy {np.__version__}"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -84,6 +106,7 @@ class PoolSpec:
     rows: int
     trajectory_length: int
     seed: int
+    generator: str = ""  # _versions(): the code and library versions the trajectories depend on
 
     def key(self) -> str:
         text = json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -105,7 +128,9 @@ def bradley_terry(returns: np.ndarray, temperature: float, rng: np.random.Genera
     """(chosen index (N,), P(first chosen) (N,)) for returns (N, 2) under a Bradley-Terry judge."""
     gap = returns[:, 0] - returns[:, 1]
     diff = gap / temperature if temperature > 0 else np.where(gap > 0, np.inf, np.where(gap < 0, -np.inf, 0.0))
-    p_first = 0.5 * (1.0 + np.tanh(0.5 * np.nan_to_num(diff, posinf=1e3, neginf=-1e3)))  # sigmoid, no overflow
+    from .policy import tanh_reproducible  # numpy's tanh differs in the last bit between CPUs
+
+    p_first = 0.5 * (1.0 + tanh_reproducible(0.5 * np.nan_to_num(diff, posinf=1e3, neginf=-1e3)))  # sigmoid
     p_first = np.where(returns[:, 0] == returns[:, 1], 0.5, p_first)
     first = rng.random(returns.shape[0]) < p_first
     return np.where(first, 0, 1).astype(np.int8), p_first
@@ -149,7 +174,6 @@ def generate_pool(task, good, bad, pool: str, rows: int, trajectory_length: int,
         agent = (assign_rng.random((rows, 2)) < 0.5).astype(np.int8)
     else:
         raise ConfigError(f"unknown pool {pool!r}: base or mixed")
-    policies = {GOOD: NumpyPolicy(*good), BAD: NumpyPolicy(*bad)}
     with NativeEngine(task, nthread=nthread) as eng:
         start = eng.reset(np.random.default_rng(start_ss), rows)
         T = int(trajectory_length)
@@ -162,7 +186,9 @@ def generate_pool(task, good, bad, pool: str, rows: int, trajectory_length: int,
             rr, jj = np.nonzero(agent == a_id)
             if rr.size == 0:
                 continue
-            res = run_episodes(eng, policies[a_id], rr.size, slot_rng, T, start=(start.qpos[rr], start.qvel[rr]),
+            # n_envs: every step draws noise for all rr.size trajectories, each taking its own slot
+            policy = NumpyPolicy(*(good if a_id == GOOD else bad), n_envs=rr.size)
+            res = run_episodes(eng, policy, rr.size, slot_rng, T, start=(start.qpos[rr], start.qvel[rr]),
                                record=True, progress=progress)
             out["obs"][rr, jj] = np.swapaxes(res["obs"][:T], 0, 1)
             out["raw_action"][rr, jj] = np.swapaxes(res["raw_action"], 0, 1)
@@ -195,7 +221,7 @@ def build_pool(cache_dir, task, good_dir, bad_dir, pool: str, rows: int, traject
     task = get_task(task)
     good_sha = file_sha256(Path(good_dir) / "policy.safetensors")
     bad_sha = file_sha256(Path(bad_dir) / "policy.safetensors")
-    spec = PoolSpec(task.to_dict(), good_sha, bad_sha, pool, int(rows), int(trajectory_length), int(seed))
+    spec = PoolSpec(task.to_dict(), good_sha, bad_sha, pool, int(rows), int(trajectory_length), int(seed), _versions())
     folder = Path(cache_dir) / f"{task.name}-{pool}-{spec.key()}"
     if not (folder / "DONE").exists():
         if folder.exists():

@@ -49,9 +49,12 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
         from .native import NativeEngine, run_episodes
 
         with NativeEngine(task, nthread=nthread) as eng:
-            res = run_episodes(eng, NumpyPolicy(params, config, deterministic), episodes,
+            res = run_episodes(eng, NumpyPolicy(params, config, deterministic, n_envs=episodes), episodes,
                                np.random.default_rng(seed), episode_length, progress=True)
     elif engine == "mjx":
+        from .offline import pin_xla_cpu
+
+        pin_xla_cpu()
         import jax
 
         from .mjx_env import make_env, rollout
@@ -93,6 +96,9 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
             res = run_episodes(eng, pol, n, np.random.default_rng([seed, 8]), episode_length, start=(q, qd),
                                progress=progress)
     elif engine == "mjx":
+        from .offline import pin_xla_cpu
+
+        pin_xla_cpu()
         import jax
         import jax.numpy as jnp
 

@@ -18,12 +18,20 @@ fresh optimiser. ``progress`` (TA-MPO) runs from 0 to 1 over each stage.
 
 Only the MLP's kernels and biases train; the observation normaliser stays the starting agent's (TLA)
 or is set from the dataset's observations (random initialisation, Hopper).
+
+Reproducibility (docs/bench.md): XLA:CPU compiles for the host's instruction set and splits some
+sums over its thread pool, and both change the last bits of the trained weights, which evaluation's
+chaotic rollouts then grow into different returns. ``pin_xla_cpu`` (called by ``train_agents`` before
+JAX starts its CPU backend) fixes both where the user has not: code generation capped at AVX2 on
+x86-64, and a thread pool of 2 (``PJRT_NPROC``), the size of the machines the README's table comes from.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import logging
+import os
+import platform
 import time
 from typing import Any, Callable, Mapping, Sequence
 
@@ -100,6 +108,57 @@ def _pair_logps(params, data, idx, config):
     lr = trajectory_logp(params, data["obs_r"][idx], data["raw_r"][idx], data["len_r"][idx], config)
     return lc, lr
 
+
+XLA_CPU_ISA = "AVX2"  # what XLA:CPU compiles for on x86-64 (AVX-512 hosts would otherwise differ)
+XLA_CPU_THREADS = 2  # XLA:CPU's thread-pool size: its sums depend on it (1, 2 and 4 give three results)
+
+
+def _host_has(feature: str) -> bool:
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+
+        return bool(__cpu_features__.get(feature, False))
+    except ImportError:  # numpy < 2
+        try:
+            return feature.lower() in open("/proc/cpuinfo").read()
+        except OSError:
+            return False
+
+
+def pin_xla_cpu(isa: str = XLA_CPU_ISA, threads: int = XLA_CPU_THREADS) -> dict:
+    """Make XLA:CPU's numbers independent of the host, where the user has not chosen otherwise.
+
+    Before JAX's CPU backend starts (it reads both variables then): append ``--xla_cpu_max_isa=<isa>``
+    to ``XLA_FLAGS`` on an x86-64 host that has ``isa``, unless ``XLA_FLAGS`` names a
+    ``xla_cpu_max_isa`` already; set ``PJRT_NPROC=<threads>`` unless ``PJRT_NPROC`` or ``NPROC`` is
+    set. Once the backend has started nothing can change, and this only reports. Returns what is in
+    effect (``metrics.json`` of every cell records it). Set ``PJRT_NPROC`` yourself to use more cores,
+    at the price of results that match only runs with the same thread count."""
+    global _PINNED
+    from jax._src import xla_bridge
+
+    if _PINNED is not None:  # pinned by an earlier call, before the backend started
+        return dict(_PINNED)
+    started = xla_bridge.backends_are_initialized()
+    if not started:
+        flags = os.environ.get("XLA_FLAGS", "")
+        if ("xla_cpu_max_isa" not in flags and platform.machine().lower() in ("x86_64", "amd64")
+                and _host_has(isa)):
+            os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_max_isa={isa}".strip()
+        if "PJRT_NPROC" not in os.environ and "NPROC" not in os.environ:
+            os.environ["PJRT_NPROC"] = str(int(threads))
+    flags = os.environ.get("XLA_FLAGS", "")
+    max_isa = next((f.split("=", 1)[1] for f in flags.split() if f.startswith("--xla_cpu_max_isa=")), None)
+    out = {"max_isa": max_isa, "threads": os.environ.get("PJRT_NPROC", os.environ.get("NPROC")),
+           "set_before_backend_start": not started}
+    if started:
+        log.debug("JAX's backend started before pin_xla_cpu: XLA:CPU may run with the host's ISA and threads (%s)", out)
+    else:
+        _PINNED = out
+    return dict(out)
+
+
+_PINNED: dict | None = None
 
 _EPOCH_FNS: dict = {}
 
@@ -206,6 +265,7 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
     ``data``: obs_c, raw_c, len_c, obs_r, raw_r, len_r (numpy). Returns (final stacked params as numpy,
     metrics: per stage, per-epoch means over steps, per agent). ``progress(n)`` is called after each
     epoch with the number of epochs done so far (for a progress bar)."""
+    xla_cpu = pin_xla_cpu()  # before the first JAX computation of the process, if this is it
     import jax
     import jax.numpy as jnp
 
@@ -249,4 +309,5 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
                         "learning_rate": st_settings.learning_rate,
                         "steps_per_epoch": steps_per_epoch, "per_epoch": rows})
     final = {k: np.asarray(v) for k, v in {**train, **fixed}.items()}
-    return final, {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents)}
+    return final, {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents),
+                   "xla_cpu": {**xla_cpu, "backend": jax.default_backend()}}
