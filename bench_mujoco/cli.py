@@ -22,6 +22,13 @@ import logging
 log = logging.getLogger("bench_mujoco.cli")
 
 
+def _pin_xla_cpu() -> None:
+    """XLA:CPU pinned to the host-independent settings before anything starts JAX (``offline.pin_xla_cpu``)."""
+    from .offline import pin_xla_cpu
+
+    pin_xla_cpu()
+
+
 def _parse_sets(items):
     from mpo.recipe import parse_key_values
 
@@ -37,17 +44,18 @@ def cmd_experts(args) -> int:
     from .tasks import get_task
 
     task = get_task(args.task, **_parse_sets(args.task_set))
-    settings = dataclasses.replace(experts.DEFAULTS.get(task.name, experts.PPOSettings()))
-    fields = {f.name for f in dataclasses.fields(settings)}
+    _pin_xla_cpu()
+    ppo = dataclasses.replace(experts.DEFAULTS.get(task.name, experts.PPOSettings()))
+    fields = {f.name for f in dataclasses.fields(ppo)}
     for k, v in _parse_sets(args.set).items():
         if k not in fields:
             from mpo.errors import nearest
 
             raise ConfigError(f"--set {k}: not a PPO setting; settings are {', '.join(sorted(fields))}."
                               f"{nearest(k, fields)}")
-        setattr(settings, k, v)
+        setattr(ppo, k, v)
     if args.steps:
-        settings.num_timesteps = int(args.steps)
+        ppo.num_timesteps = int(args.steps)
     out = args.out or f"runs/experts/{args.label or task.name}"
     init = None
     if args.init:
@@ -56,7 +64,7 @@ def cmd_experts(args) -> int:
         init = find_path(args.init, ".")  # a folder, or a shipped expert's name (ant_original)
         if init is None:
             raise ConfigError(f"--init {args.init}: no such checkpoint folder (nor a shipped expert of that name)")
-    man = experts.train_expert(task.name, out, seed=args.seed, settings=settings,
+    man = experts.train_expert(task.name, out, seed=args.seed, ppo=ppo,
                                max_wall_s=args.max_wall_minutes * 60 if args.max_wall_minutes else None,
                                task_overrides=_parse_sets(args.task_set), eval_episodes=args.episodes,
                                eval_engines=tuple(args.engines), label=args.label,
@@ -72,6 +80,7 @@ def cmd_experts(args) -> int:
 def cmd_evaluate(args) -> int:
     from . import experts
 
+    _pin_xla_cpu()
     man = experts.evaluate_into_manifest(args.checkpoint, episodes=args.episodes, engines=tuple(args.engines),
                                          seed=args.seed, tasks=tuple(args.tasks) if args.tasks else None)
     print(json.dumps(man["returns"], indent=1))
@@ -91,6 +100,7 @@ def cmd_run(args) -> int:
         return 0
     from .runner import run
 
+    _pin_xla_cpu()
     run_dir = run(recipe, source=args.recipe)
     table = run_dir / "table.md"
     if table.exists():
@@ -104,6 +114,7 @@ def cmd_dataset(args) -> int:
     from .tasks import get_task
 
     r = load_recipe(args.recipe, args.overrides)
+    _pin_xla_cpu()
     for pool, folder in build_datasets(r, get_task(r.task, **r.task_params)).items():
         doc = json.loads((folder / "dataset.json").read_text())
         print(f"{pool}: {folder}")

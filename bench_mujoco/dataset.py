@@ -66,6 +66,7 @@ from typing import Mapping
 import numpy as np
 
 from mpo.errors import ConfigError, FileFormatError
+from mpo.run_folder import is_done, mark_done, mean_se
 
 log = logging.getLogger("bench_mujoco.dataset")
 
@@ -159,7 +160,7 @@ def _salt(text: str) -> int:
 
 
 def generate_pool(task, good, bad, pool: str, rows: int, trajectory_length: int, seed: int,
-                  nthread: int | None = None, progress: bool = True) -> dict:
+                  nthread: int | None = None, show_progress: bool = True) -> dict:
     """Roll the trajectories of a pool. ``good``/``bad``: (params, PolicyConfig) of the two agents."""
     from .native import NativeEngine, run_episodes
     from .policy import NumpyPolicy
@@ -189,7 +190,7 @@ def generate_pool(task, good, bad, pool: str, rows: int, trajectory_length: int,
             # n_envs: every step draws noise for all rr.size trajectories, each taking its own slot
             policy = NumpyPolicy(*(good if a_id == GOOD else bad), n_envs=rr.size)
             res = run_episodes(eng, policy, rr.size, slot_rng, T, start=(start.qpos[rr], start.qvel[rr]),
-                               record=True, progress=progress)
+                               record=True, show_progress=show_progress)
             out["obs"][rr, jj] = np.swapaxes(res["obs"][:T], 0, 1)
             out["raw_action"][rr, jj] = np.swapaxes(res["raw_action"], 0, 1)
             out["length"][rr, jj] = res["length"]
@@ -214,7 +215,8 @@ def load_agent(folder):
 def build_pool(cache_dir, task, good_dir, bad_dir, pool: str, rows: int, trajectory_length: int, seed: int,
                settings: list[Setting], temperature: float, nthread: int | None = None) -> Path:
     """The pool's folder in ``cache_dir``, generated (and labelled for ``settings``) unless cached."""
-    from mpo.provenance import run_info, write_json_atomic
+    from mpo.provenance import run_info
+    from mpo.run_folder import write_json_atomic
 
     from .tasks import get_task
 
@@ -223,7 +225,7 @@ def build_pool(cache_dir, task, good_dir, bad_dir, pool: str, rows: int, traject
     bad_sha = file_sha256(Path(bad_dir) / "policy.safetensors")
     spec = PoolSpec(task.to_dict(), good_sha, bad_sha, pool, int(rows), int(trajectory_length), int(seed), _versions())
     folder = Path(cache_dir) / f"{task.name}-{pool}-{spec.key()}"
-    if not (folder / "DONE").exists():
+    if not is_done(folder):
         if folder.exists():
             log.info("%s is incomplete (no DONE): rebuilding it", folder)
             shutil.rmtree(folder)
@@ -241,7 +243,7 @@ def build_pool(cache_dir, task, good_dir, bad_dir, pool: str, rows: int, traject
                        returns={name: _stats(data["returns"][data["agent"] == a]) for name, a in (("good", GOOD), ("bad", BAD))},
                        steps=int(data["length"].sum()), labels={})
         write_json_atomic(tmp / "dataset.json", doc)
-        (tmp / "DONE").write_text("ok\n")
+        mark_done(tmp)
         tmp.replace(folder)
         log.info("wrote %s (%.0f s, %d env steps)", folder, time.time() - t0, doc["steps"])
     else:
@@ -254,8 +256,8 @@ def _stats(x) -> dict:
     x = np.asarray(x, np.float64)
     if x.size == 0:
         return {"n": 0}
-    return {"n": int(x.size), "mean": float(x.mean()), "se": float(x.std(ddof=1) / np.sqrt(x.size)) if x.size > 1 else 0.0,
-            "min": float(x.min()), "max": float(x.max())}
+    mean, se = mean_se(x)
+    return {"n": int(x.size), "mean": mean, "se": se, "min": float(x.min()), "max": float(x.max())}
 
 
 def labels_name(setting: Setting, temperature: float) -> str:
@@ -264,7 +266,7 @@ def labels_name(setting: Setting, temperature: float) -> str:
 
 def ensure_labels(folder: Path, settings: list[Setting], temperature: float, seed: int) -> None:
     """Write each setting's label file (cheap: the judge runs on stored returns)."""
-    from mpo.provenance import write_json_atomic
+    from mpo.run_folder import write_json_atomic
 
     pool = read_pool(folder, arrays=("returns", "agent"))
     doc = json.loads((folder / "dataset.json").read_text())
@@ -298,7 +300,7 @@ def read_pool(folder, arrays=tuple(POOL_ARRAYS)) -> dict:
     """The pool's arrays, checked (shapes, finiteness). Never unpickles."""
     folder = Path(folder)
     file = folder / "pool.npz"
-    if not (folder / "DONE").exists():
+    if not is_done(folder):
         raise FileFormatError(f"{folder}: incomplete dataset (no DONE file); delete the folder and run again")
     try:
         with np.load(file, allow_pickle=False) as z:

@@ -8,6 +8,8 @@ from typing import Mapping
 
 import numpy as np
 
+from mpo.run_folder import mean_se
+
 from .policy import NumpyPolicy, PolicyConfig, act
 from .tasks import Task, get_task
 
@@ -16,9 +18,8 @@ log = logging.getLogger("bench_mujoco.evaluate")
 
 def summarise(returns, lengths, wall_s: float | None = None) -> dict:
     r = np.asarray(returns, dtype=np.float64)
-    n = r.size
-    out = {"mean": float(r.mean()), "se": float(r.std(ddof=1) / np.sqrt(n)) if n > 1 else float("nan"),
-           "std": float(r.std(ddof=1)) if n > 1 else float("nan"), "n": int(n),
+    mean, se = mean_se(r)
+    out = {"mean": mean, "se": se, "std": float(r.std(ddof=1)) if r.size > 1 else None, "n": int(r.size),
            "mean_length": float(np.mean(lengths))}
     if wall_s is not None:
         out["wall_s"] = round(wall_s, 2)
@@ -50,7 +51,7 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
 
         with NativeEngine(task, nthread=nthread) as eng:
             res = run_episodes(eng, NumpyPolicy(params, config, deterministic, n_envs=episodes), episodes,
-                               np.random.default_rng(seed), episode_length, progress=True)
+                               np.random.default_rng(seed), episode_length, show_progress=True)
     elif engine == "mjx":
         from .offline import pin_xla_cpu
 
@@ -74,7 +75,7 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
 
 def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: int = 100, seed: int = 0,
                     engine: str = "mujoco", deterministic: bool = False, episode_length: int | None = None,
-                    nthread: int | None = None, progress: bool = False) -> dict:
+                    nthread: int | None = None, show_progress: bool = False) -> dict:
     """Returns of many agents at once: ``params`` stacked (leading axis = agent), ``episodes`` each.
 
     Every agent meets the same ``episodes`` start states (drawn from ``seed``), so differences
@@ -94,7 +95,7 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
         with NativeEngine(task, nthread=nthread) as eng:
             pol = StackedPolicy(params, config, np.repeat(np.arange(n_agents), episodes), deterministic)
             res = run_episodes(eng, pol, n, np.random.default_rng([seed, 8]), episode_length, start=(q, qd),
-                               progress=progress)
+                               show_progress=show_progress)
     elif engine == "mjx":
         from .offline import pin_xla_cpu
 

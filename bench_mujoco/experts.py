@@ -86,7 +86,7 @@ def hardware() -> dict:
             "jax_devices": [str(d) for d in jax.devices()], "nice": os.nice(0)}
 
 
-def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = None,
+def train_expert(task: str, out, seed: int = 0, ppo: PPOSettings | None = None,
                  max_wall_s: float | None = None, task_overrides: dict | None = None,
                  eval_episodes: int = 100, eval_engines=("mujoco", "mjx"), label: str | None = None,
                  init=None) -> dict:
@@ -97,7 +97,7 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
     agent is trained this way from the original agent: the same starting point the thesis's TLA
     agents adapt from."""
     import numpy as np
-    from brax.training.agents.ppo import train as ppo
+    from brax.training.agents.ppo import train as brax_ppo
     from tqdm import tqdm
 
     from mpo.provenance import run_info
@@ -106,15 +106,15 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
     from . import mjx_env, policy as pol
 
     task_obj = get_task(task, **(task_overrides or {}))
-    settings = settings or dataclasses.replace(DEFAULTS.get(task_obj.name, PPOSettings()))
-    if settings.batch_size * settings.num_minibatches % settings.num_envs:
-        raise ConfigError(f"batch_size * num_minibatches ({settings.batch_size} * {settings.num_minibatches}) "
-                          f"must be a multiple of num_envs ({settings.num_envs}); change one of them")
+    ppo = ppo or dataclasses.replace(DEFAULTS.get(task_obj.name, PPOSettings()))
+    if ppo.batch_size * ppo.num_minibatches % ppo.num_envs:
+        raise ConfigError(f"batch_size * num_minibatches ({ppo.batch_size} * {ppo.num_minibatches}) "
+                          f"must be a multiple of num_envs ({ppo.num_envs}); change one of them")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = mjx_env.make_env(task_obj)
     config = pol.PolicyConfig(obs_size=task_obj.obs_size, action_size=task_obj.action_size,
-                              normalize_observations=settings.normalize_observations)
+                              normalize_observations=ppo.normalize_observations)
     restore = None
     init_info = None
     if init is not None:
@@ -131,13 +131,13 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
     t0 = time.time()
     base = {
         "kind": "bench-expert", "label": label or task_obj.name, "task": task_obj.to_dict(), "seed": seed,
-        "trainer": "brax.training.agents.ppo.train", "engine": "mjx", "ppo": dataclasses.asdict(settings),
+        "trainer": "brax.training.agents.ppo.train", "engine": "mjx", "ppo": dataclasses.asdict(ppo),
         "hardware": hardware(), "max_wall_s": max_wall_s, "init": init_info,
     }
     curve: list[dict] = []
     state: dict[str, Any] = {"steps": 0, "checkpoints": 0}
     log_path = out / "training_log.jsonl"
-    bar = tqdm(total=settings.num_timesteps, unit="step", unit_scale=True, mininterval=30, desc=f"PPO {task_obj.name}")
+    bar = tqdm(total=ppo.num_timesteps, unit="step", unit_scale=True, mininterval=30, desc=f"PPO {task_obj.name}")
 
     def progress_fn(step, metrics):
         row = {"step": int(step), "wall_s": round(time.time() - t0, 1)}
@@ -174,13 +174,13 @@ def train_expert(task: str, out, seed: int = 0, settings: PPOSettings | None = N
             raise _Stop()
 
     status = "finished"
-    kw = settings.brax_kwargs()
+    kw = ppo.brax_kwargs()
     if restore is not None:
         kw.update(restore_params=restore, restore_value_fn=len(restore) > 2)
     try:
-        ppo.train(environment=env, seed=seed, progress_fn=progress_fn, policy_params_fn=policy_params_fn,
+        brax_ppo.train(environment=env, seed=seed, progress_fn=progress_fn, policy_params_fn=policy_params_fn,
                   run_evals=False, log_training_metrics=True,
-                  training_metrics_steps=max(settings.num_envs * settings.unroll_length * 50, 100_000), **kw)
+                  training_metrics_steps=max(ppo.num_envs * ppo.unroll_length * 50, 100_000), **kw)
     except _Stop:
         status = "stopped: wall-clock budget spent"
         log.info("wall-clock budget of %.0f s spent at %d steps", max_wall_s, state["steps"])

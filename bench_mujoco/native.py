@@ -165,7 +165,7 @@ class NativeEngine:
 
 def run_episodes(engine: NativeEngine, policy: Callable, n: int, rng: np.random.Generator,
                  episode_length: int | None = None, start=None, record: bool = False,
-                 progress: bool = False) -> dict:
+                 show_progress: bool = False) -> dict:
     """Run n episodes of ``policy(obs, rng) -> (action, raw_action)`` to termination or the horizon.
 
     A policy with ``indexed = True`` is called as ``policy(obs, rng, env_index)`` with the indices
@@ -190,7 +190,7 @@ def run_episodes(engine: NativeEngine, policy: Callable, n: int, rng: np.random.
                "qpos": s.qpos.copy(), "qvel": s.qvel.copy()}
         rec["obs"][0] = obs
     bar = None
-    if progress:
+    if show_progress:
         from tqdm import tqdm
 
         bar = tqdm(total=T, unit="step", desc=f"{engine.task.name} x{n}", mininterval=5)

@@ -54,11 +54,11 @@ class Stage:
     objective: mpo.Objective
     epochs: int
     name: str = ""
-    learning_rate: float | None = None  # None: TrainSettings.learning_rate
+    learning_rate: float | None = None  # None: OptimizerSettings.learning_rate
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainSettings:
+class OptimizerSettings:
     minibatch_size: int = 2
     learning_rate: float = 1e-3
     max_grad_norm: float = 1.3
@@ -163,22 +163,22 @@ _PINNED: dict | None = None
 _EPOCH_FNS: dict = {}
 
 
-def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, settings: TrainSettings, n_rows: int,
+def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
                  steps_per_stage: int, with_reference: bool) -> Callable:
     """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
     objective) reuse one compiled program instead of compiling it again."""
     import json
 
-    key = (json.dumps(objective.to_dict(), sort_keys=True, default=str), config, settings, n_rows, steps_per_stage,
+    key = (json.dumps(objective.to_dict(), sort_keys=True, default=str), config, optimizer, n_rows, steps_per_stage,
            with_reference)
     if key not in _EPOCH_FNS:
         if len(_EPOCH_FNS) > 64:
             _EPOCH_FNS.clear()
-        _EPOCH_FNS[key] = make_epoch_fn(objective, config, settings, n_rows, steps_per_stage, with_reference)
+        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, steps_per_stage, with_reference)
     return _EPOCH_FNS[key]
 
 
-def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, settings: TrainSettings, n_rows: int,
+def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
                   steps_per_stage: int, with_reference: bool) -> Callable:
     """``epoch(state, data, epoch_index) -> (state, metrics)`` for a stack of agents, jitted once.
 
@@ -189,9 +189,9 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, settings: Trai
     import jax.numpy as jnp
     import optax
 
-    mb = settings.minibatch_size
+    mb = optimizer.minibatch_size
     steps = n_rows // mb
-    opt = optax.chain(optax.clip_by_global_norm(settings.max_grad_norm), optax.adam(settings.learning_rate))
+    opt = optax.chain(optax.clip_by_global_norm(optimizer.max_grad_norm), optax.adam(optimizer.learning_rate))
 
     def loss_fn(train, fixed, data, idx, ref, progress):
         params = {**train, **fixed}
@@ -258,20 +258,20 @@ def reference_logps(params_stack, data, config: PolicyConfig, chunk: int = 64):
 
 
 def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config: PolicyConfig,
-                 params: Mapping[str, np.ndarray], settings: TrainSettings = TrainSettings(), seed: int = 0,
-                 progress: Callable[[int], Any] | None = None, where: str = "") -> tuple[dict, dict]:
+                 params: Mapping[str, np.ndarray], optimizer: OptimizerSettings = OptimizerSettings(), seed: int = 0,
+                 progress_fn: Callable[[int], Any] | None = None, where: str = "") -> tuple[dict, dict]:
     """Train the stacked agents ``params`` (leading axis A) through ``stages`` on the preference data.
 
     ``data``: obs_c, raw_c, len_c, obs_r, raw_r, len_r (numpy). Returns (final stacked params as numpy,
-    metrics: per stage, per-epoch means over steps, per agent). ``progress(n)`` is called after each
+    metrics: per stage, per-epoch means over steps, per agent). ``progress_fn(n)`` is called after each
     epoch with the number of epochs done so far (for a progress bar)."""
     xla_cpu = pin_xla_cpu()  # before the first JAX computation of the process, if this is it
     import jax
     import jax.numpy as jnp
 
     n_rows = int(data["obs_c"].shape[0])
-    if n_rows < settings.minibatch_size:
-        raise MPOError(f"{where}: the dataset has {n_rows} rows, fewer than one minibatch ({settings.minibatch_size})")
+    if n_rows < optimizer.minibatch_size:
+        raise MPOError(f"{where}: the dataset has {n_rows} rows, fewer than one minibatch ({optimizer.minibatch_size})")
     jdata = {k: jnp.asarray(v) for k, v in data.items()}
     n_agents = next(iter(params.values())).shape[0]
     train, fixed = split_params({k: jnp.asarray(v) for k, v in params.items()})
@@ -287,9 +287,9 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             # the SFT policy of the stage before, or the starting policy for a first stage
             ref_params = {**train, **fixed} if si > 0 else start_policy
             ref = reference_logps(ref_params, jdata, config)
-        steps_per_epoch = n_rows // settings.minibatch_size
-        st_settings = settings if stage.learning_rate is None else dataclasses.replace(settings, learning_rate=stage.learning_rate)
-        epoch_fn = epoch_fn_for(obj, config, st_settings, n_rows, steps_per_epoch * stage.epochs, ref is not None)
+        steps_per_epoch = n_rows // optimizer.minibatch_size
+        st_optimizer = optimizer if stage.learning_rate is None else dataclasses.replace(optimizer, learning_rate=stage.learning_rate)
+        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, steps_per_epoch * stage.epochs, ref is not None)
         opt_state = epoch_fn.init_opt(train)
         rows = []
         for e in range(stage.epochs):
@@ -303,10 +303,10 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
                                     f"rate or the objective's beta, or use squash_density for probability-domain objectives")
             rows.append({k: v.mean(1).tolist() for k, v in m.items()})
             done_epochs += 1
-            if progress is not None:
-                progress(done_epochs)
+            if progress_fn is not None:
+                progress_fn(done_epochs)
         history.append({"stage": stage.name or obj.name, "objective": obj.to_dict(), "epochs": stage.epochs,
-                        "learning_rate": st_settings.learning_rate,
+                        "learning_rate": st_optimizer.learning_rate,
                         "steps_per_epoch": steps_per_epoch, "per_epoch": rows})
     final = {k: np.asarray(v) for k, v in {**train, **fixed}.items()}
     return final, {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents),

@@ -344,7 +344,7 @@ def save_checkpoint(folder, params: Mapping[str, np.ndarray], config: PolicyConf
     """Write ``policy.safetensors`` (+ ``value.safetensors``) and ``manifest.json`` into ``folder``."""
     from safetensors.numpy import save_file
 
-    from mpo.provenance import write_json_atomic
+    from mpo.run_folder import write_json_atomic
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)

@@ -144,12 +144,12 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
             norm = offline.dataset_normalizer(pool["obs"], pool["length"])
             init = offline.initial_params(config, r.training.agents, "random", r.seed, normalizer=norm)
         stages = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr) for j, (obj, ep, lr) in enumerate(r.plan(i, s.name))]
-        settings_t = offline.TrainSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
+        optimizer = offline.OptimizerSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
         ebar = tqdm(total=sum(st.epochs for st in stages), unit="epoch", leave=False, position=1,
                     desc=f"  {r.training.agents} agents")
         try:
-            params, metrics = offline.train_agents(data, stages, config, init, settings_t, seed=r.seed,
-                                                   progress=lambda n: ebar.update(n - ebar.n),
+            params, metrics = offline.train_agents(data, stages, config, init, optimizer, seed=r.seed,
+                                                   progress_fn=lambda n: ebar.update(n - ebar.n),
                                                    where=f"{source or r.name}: cell {s.name} / {spec.label}")
         finally:
             ebar.close()

@@ -37,17 +37,36 @@ def git_commit() -> str | None:
         return None
 
 
+# What decides whether another machine reproduces a run bit for bit (docs/bench.md, "Reproducibility").
+NUMERIC_ENV = ("XLA_FLAGS", "PJRT_NPROC", "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "NPY_DISABLE_CPU_FEATURES")
+
+
+def machine() -> dict:
+    """Platform, processor, CPU count, C library, the CPU features numerics depend on, and the
+    environment variables that change floating-point results."""
+    flags = []
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    have = set(line.split(":", 1)[1].split())
+                    flags = [x for x in ("avx2", "fma", "avx512f") if x in have]
+                    break
+    except OSError:
+        pass
+    return {"platform": platform.platform(), "processor": platform.machine(), "cpus": os.cpu_count(),
+            "libc": "-".join(platform.libc_ver()) or None, "cpu_flags": flags,
+            "env": {k: os.environ[k] for k in NUMERIC_ENV if k in os.environ}}
+
+
 def run_info(**extra: Any) -> dict:
     """Versions, commit, machine, command line and time, plus whatever the caller adds."""
     return {
         "time_utc": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
         "argv": sys.argv,
         "git_commit": git_commit(),
-        "machine": {"platform": platform.platform(), "processor": platform.machine(), "cpus": os.cpu_count()},
+        "machine": machine(),
         "versions": versions(),
         **extra,
     }
 
-
-# Older imports: the run folder's pieces live in mpo.run_folder (one copy).
-from .run_folder import check_same_recipe, write_json_atomic  # noqa: E402,F401

@@ -127,7 +127,7 @@ def test_vmapped_agents_train_as_if_each_trained_alone():
     data = _data(2)
     init = offline.initial_params(config, 3, "random", seed=4)
     stages = [_stage("ipo", 1, tau=0.5), _stage("ta_mpo", 2, beta=0.5)]
-    settings = offline.TrainSettings(minibatch_size=N, learning_rate=1e-2)
+    settings = offline.OptimizerSettings(minibatch_size=N, learning_rate=1e-2)
     together, metrics = offline.train_agents(data, stages, config, init, settings, seed=0)
     assert metrics["agents"] == 3 and [s["stage"] for s in metrics["stages"]] == ["ipo", "ta_mpo"]
     assert [len(s["per_epoch"]) for s in metrics["stages"]] == [1, 2]
@@ -166,7 +166,7 @@ def _one_stage_loss_curve(name, **hp):
     init = offline.initial_params(config, 2, "random", seed=0)
     data = _separable_data(config, {k: v[0] for k, v in init.items()})
     _, metrics = offline.train_agents(data, [_stage(name, 6, **hp)], config, init,
-                                      offline.TrainSettings(minibatch_size=2, learning_rate=3e-3), seed=0)
+                                      offline.OptimizerSettings(minibatch_size=2, learning_rate=3e-3), seed=0)
     losses = np.array([e["loss"] for e in metrics["stages"][0]["per_epoch"]])  # (epochs, agents)
     return losses, metrics
 
@@ -196,7 +196,7 @@ def test_the_reference_of_a_later_stage_is_the_policy_after_the_stage_before():
     config = _config()
     init = offline.initial_params(config, 2, "random", seed=1)
     data = _data(3)
-    settings = offline.TrainSettings(minibatch_size=N, learning_rate=1e-2)
+    settings = offline.OptimizerSettings(minibatch_size=N, learning_rate=1e-2)
     _, metrics = offline.train_agents(data, [_stage("sft", 2), _stage("dpo", 1, beta=1.0)], config, init, settings,
                                       seed=0)
     sft, dpo = metrics["stages"]
@@ -224,7 +224,7 @@ def test_a_one_stage_reference_objective_uses_the_starting_policy():
     config = _config()
     init = offline.initial_params(config, 2, "random", seed=2)
     _, metrics = offline.train_agents(_data(4), [_stage("ipo", 1, tau=0.25)], config, init,
-                                      offline.TrainSettings(minibatch_size=N), seed=0)
+                                      offline.OptimizerSettings(minibatch_size=N), seed=0)
     np.testing.assert_allclose(metrics["stages"][0]["per_epoch"][0]["loss"], (1 / (2 * 0.25)) ** 2, rtol=1e-6)
 
 
@@ -235,7 +235,7 @@ def test_fewer_rows_than_a_minibatch_is_an_error():
     config = _config()
     with pytest.raises(MPOError, match="fewer than one minibatch"):
         offline.train_agents(_data(), [_stage("sft", 1)], config, offline.initial_params(config, 1, "random", 0),
-                             offline.TrainSettings(minibatch_size=N + 1), where="cell x")
+                             offline.OptimizerSettings(minibatch_size=N + 1), where="cell x")
 
 
 def test_an_infinite_log_likelihood_stops_training_naming_stage_and_agent():
@@ -247,7 +247,7 @@ def test_an_infinite_log_likelihood_stops_training_naming_stage_and_agent():
     init = offline.initial_params(config, 2, "random", seed=0)
     with pytest.raises(offline.NonFiniteLoss) as e:
         offline.train_agents(data, [_stage("sft", 2)], config, init,
-                             offline.TrainSettings(minibatch_size=N, learning_rate=1e-2), where="cell base / SFT")
+                             offline.OptimizerSettings(minibatch_size=N, learning_rate=1e-2), where="cell base / SFT")
     msg = str(e.value)
     assert "cell base / SFT" in msg and "stage 0 (sft)" in msg and "epoch 0" in msg and "agent 0" in msg
 
@@ -262,7 +262,7 @@ def test_a_nan_loss_of_one_agent_names_that_agent():
     init = offline.initial_params(config, 3, "random", seed=0)
     init["normalizer/std"][[0, 2]] = 1e35  # agents 0 and 2 see 1e30 as about 0; agent 1 does not
     with pytest.raises(offline.NonFiniteLoss) as e:
-        offline.train_agents(data, [_stage("ipo", 1)], config, init, offline.TrainSettings(minibatch_size=N),
+        offline.train_agents(data, [_stage("ipo", 1)], config, init, offline.OptimizerSettings(minibatch_size=N),
                              where="cell c")
     msg = str(e.value)
     # IPO's rejected log-ratio is -inf - (-inf) = NaN for agent 1 only
@@ -271,15 +271,15 @@ def test_a_nan_loss_of_one_agent_names_that_agent():
 
 def test_a_stage_learning_rate_replaces_the_default():
     from bench_mujoco import offline
-    from bench_mujoco.offline import Stage, TrainSettings
+    from bench_mujoco.offline import Stage, OptimizerSettings
     from bench_mujoco.policy import init_params
 
     config = _config()
     start = _stack([init_params(config, seed=2)])
     still, m = offline.train_agents(_data(2), [Stage(mpo.objective("sft"), 1, "sft", learning_rate=1e-9)], config,
-                                    start, TrainSettings(learning_rate=1e-2), seed=0)
+                                    start, OptimizerSettings(learning_rate=1e-2), seed=0)
     moved, _ = offline.train_agents(_data(2), [Stage(mpo.objective("sft"), 1, "sft")], config, start,
-                                    TrainSettings(learning_rate=1e-2), seed=0)
+                                    OptimizerSettings(learning_rate=1e-2), seed=0)
     k = "policy/hidden_0/kernel"
     assert np.abs(still[k] - start[k]).max() < 1e-6 < np.abs(moved[k] - start[k]).max()
     assert m["stages"][0]["learning_rate"] == 1e-9

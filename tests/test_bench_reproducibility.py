@@ -119,7 +119,7 @@ import hashlib, json, numpy as np
 from bench_mujoco import dataset as ds
 from bench_mujoco.recipe import EXPERTS_DIR
 good, bad = ds.load_agent(EXPERTS_DIR / "tla_target"), ds.load_agent(EXPERTS_DIR / "ant_original")
-out = ds.generate_pool("tla", good[:2], bad[:2], "base", 4, 120, 0, nthread=NTHREAD, progress=False)
+out = ds.generate_pool("tla", good[:2], bad[:2], "base", 4, 120, 0, nthread=NTHREAD, show_progress=False)
 print(json.dumps({k: hashlib.sha256(np.ascontiguousarray(v).tobytes()).hexdigest() for k, v in sorted(out.items())}))
 """
 
