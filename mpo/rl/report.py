@@ -43,8 +43,10 @@ def tables(recipe, results: dict) -> str:
         out.append("")
         for p in names:
             q = d["policies"][p]
-            out.append(f"- {p}: Q within the bound at every r: {q['q_within_bound']}; V within its bound: "
-                       f"{q['v_within_bound']}; measured Q decay per hop {_num(q['q_decay_per_hop'])}.")
+            v = (f"V within its bound: {q['v_within_bound']}" if any(_f(b) < float("inf") for b in q["v_bound"])
+                 else "no V bound at any r (this policy's xi makes gamma (rho + xi) >= 1)")
+            out.append(f"- {p}: Q within the bound at every r: {q['q_within_bound']}; {v}; measured Q decay per hop "
+                       f"{_num(q['q_decay_per_hop'])}.")
         out.append("")
     if "gap" in results:
         d = results["gap"]

@@ -4,7 +4,7 @@
 #   mpo rl recipes/rl/dnpg_chapter2.yaml checks.scaling=null    (only the exact checks, a few minutes)
 # Exact checks on a ring of 8 agents (2 states, 2 actions each: 65,536 global state-action pairs, solved
 # by enumeration); the scaling check times Algorithm 1 with the sampler on rings of 4 to 2048 agents.
-# About 25 minutes on a 2-core CPU, most of it the sampled runs.
+# About 11 minutes on a 2-core CPU, most of it the sampled runs.
 kind: rl
 name: dnpg_chapter2
 method: dnpg
