@@ -6,8 +6,7 @@ the fix, before any work starts:
   generator names) is one plain path component, so nothing is written outside the output folder;
 - ``existing_file``, ``read_text``, ``check_utf8``: a file that must exist, be a file (not a folder)
   and be UTF-8 text;
-- ``check_range``: numbers inside their range;
-- ``check_finite``: a loss or gradient norm that is a finite number (``NonFiniteError`` otherwise).
+- ``check_range``: numbers inside their range.
 
 Imports only the standard library and ``mpo.errors``.
 """
@@ -19,7 +18,7 @@ import os
 import re
 from pathlib import Path
 
-from .errors import ConfigError, FileFormatError, InputError, NonFiniteError
+from .errors import ConfigError, FileFormatError, InputError
 
 _BAD_NAME_CHARS = re.compile(r"[\x00-\x1f/\\]")
 
@@ -114,10 +113,3 @@ def check_range(value, option: str, low=None, high=None, low_open: bool = False,
         hi = "" if high is None else f"{'<' if high_open else '<='} {high}"
         raise ConfigError(f"{option}: expected a finite number {' and '.join(x for x in (lo, hi) if x)}, got {value!r}")
     return value
-
-
-def check_finite(value, what: str, fix: str) -> None:
-    """Raise NonFiniteError naming ``what`` when ``value`` is NaN or infinite."""
-    v = float(value)
-    if not math.isfinite(v):
-        raise NonFiniteError(f"{what} is not finite ({v}); {fix}")
