@@ -64,24 +64,15 @@ def phi_ref(name, prm, z):
 
 
 def phi_inv_ref(name, prm, p):
+    """phi^-1 from the objective library's reference formulas (tests/test_reference_formulas.py), plus
+    chapter 3's constant +1 for the negative entropy (phi = e^(x - 1))."""
+    from test_reference_formulas import mirror
+
     p = np.asarray(p, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         if name == "negentropy":
-            return np.log(p) + 1.0
-        if name == "l2":
-            return p
-        if name == "tsallis":
-            q = prm["q"]
-            return q / (q - 1.0) * p ** (q - 1.0)
-        if name == "sinh":
-            return np.arcsinh(p / prm["b"])
-        if name == "tanh":
-            return np.arctanh(2.0 * p - 1.0)
-        if name == "eps_negentropy":
-            return np.log(p + prm["eps"]) + 1.0
-        if name == "logit":
-            return np.log(p) - np.log1p(-p)
-    raise AssertionError(name)
+            return mirror("log", p) + 1.0
+        return mirror({"name": name, **prm}, p)
 
 
 def _xlogx(p):
