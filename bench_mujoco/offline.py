@@ -51,10 +51,11 @@ class NonFiniteLoss(MPOError):
 
 @dataclasses.dataclass(frozen=True)
 class Stage:
-    objective: mpo.Objective
+    objective: mpo.Objective  # with ``space``: the space's base objective (its class's flags)
     epochs: int
     name: str = ""
     learning_rate: float | None = None  # None: OptimizerSettings.learning_rate
+    space: Any = None  # an mpo.search_space.SearchSpace: each agent trains with space.at(its own theta)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,27 +165,31 @@ _EPOCH_FNS: dict = {}
 
 
 def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                 steps_per_stage: int, with_reference: bool) -> Callable:
+                 steps_per_stage: int, with_reference: bool, space=None) -> Callable:
     """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
-    objective) reuse one compiled program instead of compiling it again."""
+    objective) reuse one compiled program instead of compiling it again, and a search compiles its
+    space's program once, not once per candidate."""
     import json
 
-    key = (json.dumps(objective.to_dict(), sort_keys=True, default=str), config, optimizer, n_rows, steps_per_stage,
-           with_reference)
+    what = objective if space is None else space.base
+    key = (json.dumps(what.to_dict(), sort_keys=True, default=str), None if space is None else (space.kind, space.names),
+           config, optimizer, n_rows, steps_per_stage, with_reference)
     if key not in _EPOCH_FNS:
         if len(_EPOCH_FNS) > 64:
             _EPOCH_FNS.clear()
-        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, steps_per_stage, with_reference)
+        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, steps_per_stage, with_reference, space)
     return _EPOCH_FNS[key]
 
 
 def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                  steps_per_stage: int, with_reference: bool) -> Callable:
-    """``epoch(state, data, epoch_index) -> (state, metrics)`` for a stack of agents, jitted once.
+                  steps_per_stage: int, with_reference: bool, space=None) -> Callable:
+    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, theta) -> (train, opt_state, keys, metrics)``
+    for a stack of agents, jitted once.
 
-    state = (trainable params, fixed params, optimiser state, keys, reference logps (A, N, 2) or None),
-    each with a leading agent axis; ``data`` is shared. Metrics per agent and step: loss, the pair's
-    log-likelihoods, gradient norm."""
+    Every argument but ``data`` and ``epoch`` has a leading agent axis: trainable and fixed params,
+    optimiser state, shuffling keys, reference logps (A, N, 2) or None, and, with ``space``, each
+    agent's objective coordinates theta (A, d), so a whole ES population is one program (``theta`` is
+    None otherwise). Metrics per agent and step: loss, the pair's log-likelihoods, gradient norm."""
     import jax
     import jax.numpy as jnp
     import optax
@@ -193,7 +198,8 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
     steps = n_rows // mb
     opt = optax.chain(optax.clip_by_global_norm(optimizer.max_grad_norm), optax.adam(optimizer.learning_rate))
 
-    def loss_fn(train, fixed, data, idx, ref, progress):
+    def loss_fn(train, fixed, data, idx, ref, progress, theta):
+        obj = objective if space is None else space.at(theta)
         params = {**train, **fixed}
         lc, lr = _pair_logps(params, data, idx, config)
         kw = {}
@@ -203,10 +209,10 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
         kw.update(len_chosen=data["len_c"][idx].astype(lc.dtype), len_rejected=data["len_r"][idx].astype(lc.dtype))
         if objective.needs_progress:
             kw.update(progress=jnp.full(lc.shape, progress, lc.dtype))
-        loss = jnp.mean(objective(mpo.PairBatch(lc, lr, **kw)))
+        loss = jnp.mean(obj(mpo.PairBatch(lc, lr, **kw)))
         return loss, (lc, lr)
 
-    def one_agent_epoch(train, fixed, opt_state, key, ref, data, epoch):
+    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch):
         key, sub = jax.random.split(key)
         order = jax.random.permutation(sub, n_rows)[: steps * mb].reshape(steps, mb)
 
@@ -214,7 +220,8 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
             train, opt_state = carry
             idx, i = xs
             progress = jnp.minimum((epoch * steps + i) / max(steps_per_stage - 1, 1), 1.0)
-            (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress)
+            (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress,
+                                                                                    theta)
             updates, opt_state = opt.update(grads, opt_state, train)
             train = optax.apply_updates(train, updates)
             gnorm = optax.tree.norm(grads)
@@ -225,11 +232,12 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
         return train, opt_state, key, metrics
 
     ref_axis = 0 if with_reference else None
-    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, None, None))
+    theta_axis = 0 if space is not None else None
+    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None))
 
     @jax.jit
-    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch):
-        return batched(train, fixed, opt_state, keys, ref, data, epoch)
+    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, theta=None):
+        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch)
 
     def init_opt(train):
         return jax.vmap(opt.init)(train)
@@ -257,31 +265,66 @@ def reference_logps(params_stack, data, config: PolicyConfig, chunk: int = 64):
     return jnp.concatenate(out, axis=1)
 
 
+def shard_agents(tree):
+    """Place arrays with a leading agent axis across all local devices (a mesh with one "agents"
+    axis), so a population trains on every device in one program; unchanged on one device or when the
+    agents do not split evenly. The shared data stay replicated; jit propagates the sharding.
+    Returns (tree, number of devices the agents are spread over)."""
+    import jax
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    n = jax.local_device_count()
+    leaves = [x for x in jax.tree_util.tree_leaves(tree) if getattr(x, "ndim", 0) > 0]
+    if n == 1 or not leaves or leaves[0].shape[0] % n:
+        return tree, 1
+    mesh = Mesh(np.array(jax.local_devices()), ("agents",))  # automatic axis: jit propagates it
+
+    def put(x):
+        return jax.device_put(x, NamedSharding(mesh, PartitionSpec("agents"))) if getattr(x, "ndim", 0) else x
+
+    return jax.tree_util.tree_map(put, tree), n
+
+
 def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config: PolicyConfig,
                  params: Mapping[str, np.ndarray], optimizer: OptimizerSettings = OptimizerSettings(), seed: int = 0,
-                 progress_fn: Callable[[int], Any] | None = None, where: str = "") -> tuple[dict, dict]:
+                 progress_fn: Callable[[int], Any] | None = None, where: str = "", theta=None, keys=None,
+                 on_non_finite: str = "raise") -> tuple[dict, dict]:
     """Train the stacked agents ``params`` (leading axis A) through ``stages`` on the preference data.
 
     ``data``: obs_c, raw_c, len_c, obs_r, raw_r, len_r (numpy). Returns (final stacked params as numpy,
     metrics: per stage, per-epoch means over steps, per agent). ``progress_fn(n)`` is called after each
-    epoch with the number of epochs done so far (for a progress bar)."""
+    epoch with the number of epochs done so far (for a progress bar).
+
+    A search passes ``theta`` (A, d): the objective coordinates of each agent, used by stages with a
+    ``space``; ``keys`` (A, 2) the agents' shuffling keys (default: split from ``seed``), so antithetic
+    partners can share theirs. ``on_non_finite``: "raise" stops at the first non-finite loss or
+    gradient (naming stage, epoch, agent and step); "flag" lets the other agents train on and lists
+    the failed ones in ``metrics["non_finite"]`` ({agent: where}), as a search needs."""
     xla_cpu = pin_xla_cpu()  # before the first JAX computation of the process, if this is it
     import jax
     import jax.numpy as jnp
 
+    if on_non_finite not in ("raise", "flag"):
+        raise ValueError(f"on_non_finite: 'raise' or 'flag', got {on_non_finite!r}")
     n_rows = int(data["obs_c"].shape[0])
     if n_rows < optimizer.minibatch_size:
         raise MPOError(f"{where}: the dataset has {n_rows} rows, fewer than one minibatch ({optimizer.minibatch_size})")
     jdata = {k: jnp.asarray(v) for k, v in data.items()}
     n_agents = next(iter(params.values())).shape[0]
     train, fixed = split_params({k: jnp.asarray(v) for k, v in params.items()})
-    keys = jax.random.split(jax.random.PRNGKey(seed), n_agents)
+    if keys is None:
+        keys = jax.random.split(jax.random.PRNGKey(seed), n_agents)
+    keys = jnp.asarray(keys, jnp.uint32)
+    theta = None if theta is None else jnp.asarray(theta, jnp.float32)
+    (train, fixed, keys, theta), n_devices = shard_agents((train, fixed, keys, theta))
     start_policy = {**train, **fixed}
-    history = []
+    history, failed = [], {}
     t0 = time.time()
     done_epochs = 0
     for si, stage in enumerate(stages):
         obj = stage.objective
+        if stage.space is not None and theta is None:
+            raise ValueError(f"{where}: stage {si} searches a space; pass theta (agents x {stage.space.dim})")
         ref = None
         if obj.needs_reference:
             # the SFT policy of the stage before, or the starting policy for a first stage
@@ -289,25 +332,35 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             ref = reference_logps(ref_params, jdata, config)
         steps_per_epoch = n_rows // optimizer.minibatch_size
         st_optimizer = optimizer if stage.learning_rate is None else dataclasses.replace(optimizer, learning_rate=stage.learning_rate)
-        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, steps_per_epoch * stage.epochs, ref is not None)
+        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, steps_per_epoch * stage.epochs, ref is not None,
+                                stage.space)
         opt_state = epoch_fn.init_opt(train)
         rows = []
         for e in range(stage.epochs):
-            train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e)
+            train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e,
+                                                 theta if stage.space is not None else None)
             m = {k: np.asarray(v) for k, v in m.items()}  # (A, steps)
             bad = ~np.isfinite(m["loss"]) | ~np.isfinite(m["grad_norm"])
-            if bad.any():
-                a, s = map(int, np.argwhere(bad)[0])
-                raise NonFiniteLoss(f"{where}: stage {si} ({stage.name or obj.name}), epoch {e}, agent {a}, step {s}: "
-                                    f"the loss or its gradient is not finite (loss {m['loss'][a, s]}). Lower the learning "
-                                    f"rate or the objective's beta, or use squash_density for probability-domain objectives")
+            for a, s in np.argwhere(bad):
+                a, s = int(a), int(s)
+                if a in failed:
+                    continue
+                msg = (f"{where}: stage {si} ({stage.name or obj.name}), epoch {e}, agent {a}, step {s}: "
+                       f"the loss or its gradient is not finite (loss {m['loss'][a, s]})")
+                if on_non_finite == "raise":
+                    raise NonFiniteLoss(f"{msg}. Lower the learning rate or the objective's beta, or use "
+                                        "squash_density for probability-domain objectives")
+                failed[a] = msg
             rows.append({k: v.mean(1).tolist() for k, v in m.items()})
             done_epochs += 1
             if progress_fn is not None:
                 progress_fn(done_epochs)
         history.append({"stage": stage.name or obj.name, "objective": obj.to_dict(), "epochs": stage.epochs,
-                        "learning_rate": st_optimizer.learning_rate,
+                        "learning_rate": st_optimizer.learning_rate, "searched": stage.space is not None,
                         "steps_per_epoch": steps_per_epoch, "per_epoch": rows})
     final = {k: np.asarray(v) for k, v in {**train, **fixed}.items()}
-    return final, {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents),
-                   "xla_cpu": {**xla_cpu, "backend": jax.default_backend()}}
+    out = {"stages": history, "wall_s": round(time.time() - t0, 2), "agents": int(n_agents),
+           "xla_cpu": {**xla_cpu, "backend": jax.default_backend(), "devices": n_devices}}
+    if on_non_finite == "flag":
+        out["non_finite"] = {str(a): msg for a, msg in sorted(failed.items())}
+    return final, out

@@ -40,6 +40,8 @@ class TrajectoryDataSpec:
     trajectory_length: int = 1000
     judge_temperature: float = 10.0
     cache_dir: str = "runs/bench_cache"
+    seed: int | None = None  # the datasets' seed (default: the recipe's seed); a discovery's comparison keeps
+    #                          its search's datasets while its agents and evaluation starts are fresh
 
     def __post_init__(self):
         if self.rows < 2:
@@ -94,17 +96,18 @@ class RowSpec(ObjectiveSpec):
 
 
 @dataclass
-class OfflineTrainingSpec:
+class InnerRunSpec:
+    """One offline training run (Table 6): what every agent of a cell, or every ES member, goes through."""
+
     epochs: int = 12
     sft_epochs: int = 10  # SFT epochs before a two-step objective (the rest of `epochs` are its own)
     minibatch_size: int = 2
     learning_rate: float = 1e-3
     max_grad_norm: float = 1.3
-    agents: int = 25  # agents per cell (seeds), trained together (vmap)
     init: Literal["bad", "random"] = "bad"  # TLA: from the original agent; Hopper: random
 
     def __post_init__(self):
-        for k in ("epochs", "minibatch_size", "agents"):
+        for k in ("epochs", "minibatch_size", *(("agents",) if hasattr(self, "agents") else ())):
             if getattr(self, k) < 1:
                 raise ConfigError(f"{k}: expected a positive integer, got {getattr(self, k)}")
         if not 0 <= self.sft_epochs < self.epochs:
@@ -114,16 +117,27 @@ class OfflineTrainingSpec:
 
 
 @dataclass
-class EvaluationSpec:
+class OfflineTrainingSpec(InnerRunSpec):
+    agents: int = 25  # agents per cell (seeds), trained together (vmap)
+
+
+@dataclass
+class EpisodesSpec:
+    """How a trained agent is scored: its mean return over ``episodes`` episodes."""
+
     episodes: int = 100  # per agent, the same start states for every agent
     engine: Literal["mujoco", "mjx"] = "mujoco"
     deterministic: bool = False  # False: actions sampled from the policy, as the data were
     episode_length: int = 1000
-    reference_agents: bool = True  # also evaluate the two dataset agents (table rows)
 
     def __post_init__(self):
         if self.episodes < 1 or self.episode_length < 1:
             raise ConfigError("episodes and episode_length: expected positive integers")
+
+
+@dataclass
+class EvaluationSpec(EpisodesSpec):
+    reference_agents: bool = True  # also evaluate the two dataset agents (table rows)
 
 
 @dataclass(kw_only=True)
@@ -179,10 +193,17 @@ def _objective(spec: RowSpec, setting: str, source: str, where: str) -> "mpo.Obj
 def _plan(r: BenchRecipe, i: int, setting: str, source: str) -> list:
     spec = r.objectives[i]
     own = _objective(spec, setting, source, f"objectives.{i}")
-    lr = r.training.learning_rate
-    if spec.stages is not None:
+    return plan_stages(own, spec.stages, r.training, source, f"objectives.{i}")
+
+
+def plan_stages(own: "mpo.Objective", stages: list[RowStageSpec] | None, training: InnerRunSpec, source: str,
+                where: str) -> list:
+    """[(objective, epochs, learning rate), ...]: ``stages`` spelled out ("self" is ``own``), or the
+    default plan: SFT then ``own`` for a two-step objective, ``own`` alone otherwise (module docstring)."""
+    lr = training.learning_rate
+    if stages is not None:
         out = []
-        for j, st in enumerate(spec.stages):
+        for j, st in enumerate(stages):
             slr = st.learning_rate if st.learning_rate is not None else lr
             if st.objective == "self":
                 out.append((own, st.epochs, slr))
@@ -190,9 +211,9 @@ def _plan(r: BenchRecipe, i: int, setting: str, source: str) -> list:
                 try:
                     out.append((mpo.objective(st.objective), st.epochs, slr))
                 except ConfigError as e:
-                    raise fail(source, f"objectives.{i}.stages.{j}.objective", f"{e} (or 'self')") from None
+                    raise fail(source, f"{where}.stages.{j}.objective", f"{e} (or 'self')") from None
         return out
-    t = r.training
+    t = training
     if own.two_step and own.name != "sft" and t.sft_epochs > 0:
         return [(mpo.objective("sft"), t.sft_epochs, lr), (own, t.epochs - t.sft_epochs, lr)]
     return [(own, t.epochs, lr)]

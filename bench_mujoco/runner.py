@@ -52,9 +52,14 @@ def build_datasets(r: BenchRecipe, task) -> dict:
 
     settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
     return {pool: ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
-                                r.dataset.trajectory_length, r.seed, [s for s in settings if s.pool == pool],
+                                r.dataset.trajectory_length, dataset_seed(r), [s for s in settings if s.pool == pool],
                                 r.dataset.judge_temperature, nthread=r.nthread)
             for pool in dict.fromkeys(s.pool for s in settings)}
+
+
+def dataset_seed(r) -> int:
+    """The seed the datasets are drawn from: ``dataset.seed``, or the recipe's seed."""
+    return r.seed if r.dataset.seed is None else r.dataset.seed
 
 
 def _agent_scores(returns: np.ndarray) -> dict:

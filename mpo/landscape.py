@@ -34,8 +34,9 @@ def gradient_magnitude(obj: Objective, lw_range, ll_range, points: int = 121, re
 
 
 def plot_landscapes(objectives: dict[str, Objective], path, lw_range=(-14.0, -8.0), ll_range=None, points: int = 121,
-                    ref=None, length: float = 1.0, progress: float = 0.5, log_scale: bool = False):
-    """One panel per objective; writes a PNG to ``path``."""
+                    ref=None, length: float = 1.0, progress: float = 0.5, log_scale: bool = False, pairs=None):
+    """One panel per objective; writes a PNG to ``path``. ``pairs`` = (lw, ll) arrays: data points
+    drawn on every panel (e.g. the training pairs)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -52,6 +53,8 @@ def plot_landscapes(objectives: dict[str, Objective], path, lw_range=(-14.0, -8.
         norm = LogNorm(vmin=max(mag.min(), mag.max() * 1e-6, 1e-300), vmax=max(mag.max(), 1e-300)) if log_scale else None
         im = ax.pcolormesh(lw, ll, mag, shading="auto", cmap="viridis", norm=norm)
         ax.plot(lw_range, lw_range, color="white", lw=0.8, ls="--")
+        if pairs is not None:
+            ax.scatter(pairs[0], pairs[1], s=4, c="red", alpha=0.6, linewidths=0, label="pairs")
         ax.set_title(title, fontsize=10)
         ax.set_xlabel(r"$\log \pi(\tau_w)$")
         ax.set_ylabel(r"$\log \pi(\tau_l)$")

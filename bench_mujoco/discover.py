@@ -1,0 +1,294 @@
+"""``mpo discover RECIPE``: evolution strategies search a space of preference objectives on the bench.
+
+Each generation the strategy (``mpo.es``: evosax underneath) proposes a population of points of the
+search space (``mpo.search_space``); every member trains one agent on the setting's preference data
+with the objective at its point, and its fitness is that agent's mean return over
+``fitness.episodes`` episodes. Read top to bottom, ``run`` is the whole search:
+
+1. datasets (the bench's, from its cache) and the starting agents;
+2. the search: per generation, one compiled training program for the whole population (the
+   members' coordinates are a vmapped argument, ``offline.train_agents(theta=...)``). Stages before
+   the candidate's (the SFT stage of a two-step class) do not depend on the candidate, so one agent
+   trains through them and every member starts from it. Antithetic partners share their shuffling key
+   (``mpo.es.member_keys``), and every member meets the same evaluation starts, so a pair's fitnesses
+   differ by the sign of its perturbation only. A member whose training diverges gets no fitness (the
+   worst rank), is logged, and the search goes on;
+3. the answer: the strategy's mean (not its best member, whose fitness is selection-biased) as an
+   objective file, its gradient landscape with the training pairs, the fitness curve;
+4. the comparison: the answer retrained with fresh agent seeds and evaluation starts beside the
+   baselines, on every comparison setting, by ``mpo bench`` (Table 1's layout), and whether it beats
+   the best baseline on its own setting by more than two combined standard errors.
+
+Run folder (``output_dir``):
+    resolved_recipe.yaml, run.json   the recipe as run, versions, seed, machine (``mpo.run_folder``)
+    space.json                       the search space: kind, starting objective, dimension, normalisation
+    search/generations.jsonl         per generation: best, mean, median, worst fitness, sigma, wall time
+    search/es_state.npz              the strategy's state after the last finished generation (resume)
+    search/members/gen_NNNN.json     every member's fitness, and the failures with where they happened
+    search/objectives/gen_NNNN.json  the strategy's mean after each generation, as an objective file
+    objective.json                   the answer (``mpo.load_objective``; ``objective: {file: ...}`` in recipes)
+    fitness.png, landscape.png       the fitness curve; the answer's landscape beside the start's
+    comparison/                      a bench run folder (table.md, plot.png, results.json, ...)
+    table.md                         the comparison's table and the verdict
+    DONE                             written last
+
+Interrupted, the same command resumes: from the last finished generation (ending where an
+uninterrupted search ends), then from the comparison's finished cells.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from mpo.recipe import dump_yaml, load
+from mpo.run_folder import RunFolder, write_json_atomic, write_text_atomic
+
+from .discover_recipe import DiscoverRecipe, comparison_recipe, discovered_label, resolved
+
+log = logging.getLogger("bench_mujoco.discover")
+
+
+def load_recipe(path, overrides=()) -> DiscoverRecipe:
+    return load(path, list(overrides), kind="discover")
+
+
+def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | None = None) -> Path:
+    """Run (or resume) the search and comparison ``recipe`` describes; returns the run folder."""
+    if not isinstance(recipe, DiscoverRecipe):
+        source = source or str(recipe)
+        recipe = load_recipe(recipe, overrides)
+    r = resolved(recipe, source)
+    folder = RunFolder(r.output_dir)
+    if not folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed):
+        log.info("%s is complete already", folder.path)
+        return folder.path
+
+    from . import dataset as ds, offline
+    from .runner import build_datasets
+    from .tasks import get_task
+
+    # 1. The setting's dataset and the starting agents.
+    task = get_task(r.task, **r.task_params)
+    setting = ds.Setting(r.setting.name, r.setting.kind, r.setting.flip)
+    pool_dir = build_datasets(_dataset_view(r), task)[setting.pool]
+    pool = ds.read_pool(pool_dir)
+    data = ds.preference_arrays(pool, ds.read_labels(pool_dir, setting, r.dataset.judge_temperature))
+    bad_params, config, _ = ds.load_agent(r.agents.bad)
+    normalizer = None if r.training.init == "bad" else offline.dataset_normalizer(pool["obs"], pool["length"])
+    start = offline.initial_params(config, 1, bad_params if r.training.init == "bad" else "random", r.seed,
+                                   normalizer=normalizer)
+    import jax.numpy as jnp
+
+    start_logps = np.asarray(offline.reference_logps(start, {k: jnp.asarray(v) for k, v in data.items()}, config))[0]
+
+    # 2. The search.
+    space = _space(r, source, start_logps)
+    folder.write_json("space.json", {"kind": space.kind, "start": space.base.to_dict(), "dim": space.dim,
+                                     "start_description": space.describe(), "coefficients": list(space.names)})
+    fitness = make_fitness(r, space, data, config, start, task, folder.path / "search" / "members")
+    t0 = time.time()
+    result = _search(r, space, fitness, folder.path / "search")
+    search_s = time.time() - t0
+
+    # 3. The answer: the strategy's mean.
+    from mpo.objective_file import save_objective
+
+    found = space.objective(result.mean)
+    save_objective(found, folder.file("objective.json"))
+    plot_fitness(result.generations, folder.file("fitness.png"), r.name)
+    plot_landscape({"start: " + space.describe(): space.base, "found: " + _short(space, result.mean): found},
+                   start_logps, folder.file("landscape.png"))
+
+    # 4. The comparison, with fresh seeds.
+    verdict = None
+    if r.comparison is not None:
+        from .runner import run as bench_run
+
+        bench = comparison_recipe(r, str(folder.file("objective.json").resolve()), str(folder.file("comparison")))
+        from .recipe import recipe_from_dict
+
+        bench_dir = bench_run(recipe_from_dict(bench, f"{source}: comparison"), source=f"{source}: comparison")
+        results = json.loads((bench_dir / "results.json").read_text())
+        verdict = judge(results, r.setting.name, discovered_label(r))
+        write_text_atomic(folder.file("table.md"), (bench_dir / "table.md").read_text() + "\n" + verdict["text"] + "\n")
+    folder.finish(generations=len(result.generations), search_s=round(search_s, 1), objective="objective.json",
+                  found=space.describe(result.mean) if space.kind == "coefficients" else space.base.name,
+                  verdict=None if verdict is None else {k: v for k, v in verdict.items() if k != "text"})
+    return folder.path
+
+
+def _dataset_view(r: DiscoverRecipe):
+    """The bench recipe fields ``build_datasets`` reads, for the search's setting (and the comparison's)."""
+    from types import SimpleNamespace
+
+    settings = [r.setting] + [s for s in ((r.comparison.settings or []) if r.comparison else [])
+                              if s.name != r.setting.name]
+    return SimpleNamespace(settings=settings, dataset=r.dataset, agents=r.agents, seed=r.seed, nthread=r.nthread)
+
+
+def _space(r: DiscoverRecipe, source, start_logps):
+    """The search space; a learned space without ``logp_norm`` normalises psi's and phi^-1's hidden
+    units by the mean and standard deviation of the training pairs' log-likelihoods under the start."""
+    from .discover_recipe import build_space
+
+    norm = r.search.logp_norm
+    if norm is None:
+        norm = [float(np.mean(start_logps)), float(max(np.std(start_logps), 1e-3))]
+    return build_space(r.search, source or "<recipe>", norm)
+
+
+def _short(space, theta) -> str:
+    return space.describe(theta) if space.kind == "coefficients" else f"{space.base.name}, mean of the search"
+
+
+def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_dir: Path):
+    """``fitness(population (P, d), keys (P,)) -> (P,)``: train one agent per member, return its mean
+    return (NaN for a member whose training diverged)."""
+    import jax
+    from tqdm import tqdm
+
+    from . import offline
+    from .evaluate import evaluate_agents
+
+    plan = r.plan(space)
+    first = next(i for i, (obj, _, _) in enumerate(plan) if obj is space.base)
+    prefix = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr) for j, (obj, ep, lr) in enumerate(plan[:first])]
+    searched = [offline.Stage(obj, ep, f"{first + j}-{obj.name}", lr, space if obj is space.base else None)
+                for j, (obj, ep, lr) in enumerate(plan[first:])]
+    t = r.training
+    optimizer = offline.OptimizerSettings(t.minibatch_size, t.learning_rate, t.max_grad_norm)
+    epochs = sum(s.epochs for s in prefix + searched)
+
+    def fitness(population, keys):
+        g = fitness.generation
+        pop = np.asarray(population, np.float32)
+        P = pop.shape[0]
+        kdata = np.asarray(jax.random.key_data(keys), np.uint32)
+        bar = tqdm(total=epochs, unit="epoch", leave=False, position=1, desc=f"  generation {g}: {P} agents")
+        done = 0
+
+        def tick(n):
+            bar.update(done + n - bar.n)
+
+        t0 = time.time()
+        try:
+            init = start
+            if prefix:  # candidate-independent: one agent, then every member starts from it
+                init, _ = offline.train_agents(data, prefix, config, start, optimizer, keys=kdata[:1], progress_fn=tick,
+                                               where=f"generation {g}, shared stages")
+                done = sum(s.epochs for s in prefix)
+            init = {k: np.repeat(v, P, 0) for k, v in init.items()}
+            params, metrics = offline.train_agents(data, searched, config, init, optimizer, keys=kdata, theta=pop,
+                                                   progress_fn=tick, where=f"generation {g}", on_non_finite="flag")
+        finally:
+            bar.close()
+        params = {k: np.array(v) for k, v in params.items()}
+        train_s = time.time() - t0
+        failed = sorted(int(a) for a in metrics["non_finite"])
+        for a in failed:  # evaluate the start instead of NaN weights; the fitness is NaN anyway
+            for k in params:
+                params[k][a] = init[k][a]
+        eval_seed = int(kdata[0, 0] % (2**31 - 1))
+        t1 = time.time()
+        res = evaluate_agents(params, config, task, r.fitness.episodes, eval_seed, r.fitness.engine,
+                              r.fitness.deterministic, r.fitness.episode_length, r.nthread)
+        fit = res["return"].mean(1).astype(np.float64)
+        fit[failed] = np.nan
+        write_json_atomic(members_dir / f"gen_{g:04d}.json", {
+            "generation": g, "fitness": [None if not np.isfinite(f) else float(f) for f in fit],
+            "non_finite": metrics["non_finite"], "eval_seed": eval_seed, "train_s": round(train_s, 2),
+            "eval_s": round(time.time() - t1, 2), "agents_per_minute": round(P / (train_s / 60.0), 2)})
+        for a in failed:
+            log.warning("generation %d, member %d diverged (worst rank): %s", g, a, metrics["non_finite"][str(a)])
+        return fit
+
+    fitness.generation = 0  # set by the search loop (_search) before each call
+    return fitness
+
+
+def _search(r: DiscoverRecipe, space, fitness, search_dir: Path):
+    from mpo import es
+    from mpo.objective_file import save_objective
+
+    ckpt = search_dir / "es_state.npz"
+    if ckpt.exists():  # resuming: the next generation is the checkpoint's count
+        with np.load(ckpt, allow_pickle=False) as z:
+            fitness.generation = int(z["generation"])
+
+    def on_generation(g, mean, stats):
+        fitness.generation = g + 1
+        save_objective(space.objective(mean), search_dir / "objectives" / f"gen_{g:04d}.json")
+        plot_fitness_safe(search_dir.parent, r.name)
+
+    return es.search(fitness, space.x0, r.strategy.spec(), r.generations, seed=r.seed, folder=search_dir,
+                     on_generation=on_generation)
+
+
+def read_generations(run_dir) -> list[dict]:
+    p = Path(run_dir) / "search" / "generations.jsonl"
+    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else []
+
+
+def plot_fitness_safe(run_dir: Path, title) -> None:
+    gens = read_generations(run_dir)
+    if gens:
+        plot_fitness(gens, run_dir / "fitness.png", title)
+
+
+def plot_fitness(generations: list[dict], path, title) -> Path:
+    """Best, mean, median and worst fitness per generation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    g = [x["generation"] for x in generations]
+    fig, ax = plt.subplots(figsize=(6.4, 4.0))
+    for key, style in (("best", "-"), ("mean", "-"), ("median", "--"), ("worst", ":")):
+        ax.plot(g, [np.nan if x[key] is None else x[key] for x in generations], style, label=key)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness: mean return of the member's agent")
+    ax.set_title(f"{title}: fitness per generation (the best is selection-biased)", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_landscape(objectives: dict, logps: np.ndarray, path) -> Path:
+    """Figure 5's gradient landscape of each objective over the range of the training pairs'
+    log-likelihoods (under the starting agent), with the pairs drawn as points."""
+    from mpo.landscape import plot_landscapes
+
+    lo, hi = float(np.min(logps)), float(np.max(logps))
+    pad = 0.05 * (hi - lo) + 1e-3
+    rng = (lo - pad, hi + pad)
+    ref = float(np.mean(logps))
+    return plot_landscapes(objectives, path, rng, rng, 81, ref=ref, length=1000.0, progress=0.5,
+                           pairs=(logps[:, 0], logps[:, 1]))
+
+
+def judge(results: dict, setting: str, label: str) -> dict:
+    """Does ``label`` beat the best other row on ``setting`` by more than two combined standard errors?"""
+    cells = [c for c in results["cells"] if c["setting"] == setting]
+    mine = next(c for c in cells if c["objective"] == label)
+    others = [c for c in cells if c["objective"] != label]
+    if not others:
+        return {"text": f"No baseline on {setting} to compare with.", "beats_best_baseline": None}
+    best = max(others, key=lambda c: c["mean"])
+    se = float(np.hypot(mine["se"] or 0.0, best["se"] or 0.0))
+    margin = mine["mean"] - best["mean"]
+    wins = bool(margin > 2 * se)
+    text = (f"On {setting}: {label} {mine['mean']:.0f} ± {mine['se'] or 0:.0f} against the best baseline, "
+            f"{best['objective']}, {best['mean']:.0f} ± {best['se'] or 0:.0f} (over {mine['n_agents']} fresh agents each): "
+            f"a difference of {margin:+.0f}, {'more' if wins else 'not more'} than two combined standard errors "
+            f"({2 * se:.0f}).")
+    return {"text": text, "beats_best_baseline": wins, "margin": margin, "two_se": 2 * se, "best_baseline": best["objective"],
+            "discovered": {"mean": mine["mean"], "se": mine["se"]}, "baseline": {"mean": best["mean"], "se": best["se"]}}

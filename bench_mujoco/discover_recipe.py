@@ -1,0 +1,205 @@
+"""Discovery recipes (``kind: discover``): the schema and its checks, without jax or mujoco.
+
+A discovery recipe names what the search trains on (a bench task, its two dataset agents, the dataset
+scale and one setting), what it searches (a space of objectives), how (an evolution strategy and its
+number of generations), how each candidate is scored (the inner training run of Table 6 and the mean
+return over ``fitness.episodes`` episodes) and how the result is checked (``comparison``: the found
+objective retrained with fresh seeds beside baselines, a bench run). docs/discovery.md lists every key.
+
+Search spaces (``search.space``):
+    coefficients: numeric hyper-parameters of a named objective (``search.objective``), e.g. CPO's
+                  alpha and beta (``search.coefficients``); positive ones searched as their logarithm
+    learned:      the learned g, psi, phi^-1 of ``mpo.learned_objective`` started at ``search.init``
+                  (dpo: 2S-MPO; orpo, cpo: 1S-MPO; ta_mpo), with ``search.learn`` and ``search.hidden``
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal, Mapping
+
+from mpo import recipe as core
+from mpo.errors import ConfigError
+from mpo.es import StrategySpec
+from mpo.recipe import ObjectiveSpec, build, fail
+
+from .recipe import (AgentsSpec, EpisodesSpec, InnerRunSpec, RowSpec, RowStageSpec, SettingSpec, TrajectoryDataSpec,
+                     find_path, plan_stages)
+from .recipe import recipe_from_dict as bench_recipe_from_dict
+
+
+@dataclass
+class SearchSpec:
+    space: Literal["coefficients", "learned"] = "coefficients"
+    # coefficients
+    objective: ObjectiveSpec | None = None  # the starting objective (name or file, params)
+    coefficients: list[str] = field(default_factory=list)  # its hyper-parameters to search
+    # learned
+    init: Literal["dpo", "orpo", "cpo", "ta_mpo"] = "orpo"
+    learn: list[Literal["g", "psi", "phi_inv"]] | None = None  # default: every part of init's class
+    hidden: int = 126  # hidden units per learned function (a multiple of 9)
+    params: dict[str, Any] = field(default_factory=dict)  # init's hyper-parameters (beta, lam, alpha)
+    logp_norm: list[float] | None = None  # (shift, scale) of psi's and phi^-1's hidden units; null: from the data
+    margin_norm: list[float] = field(default_factory=lambda: [0.0, 1.0])  # (shift, scale) of g's hidden units
+    # both
+    stages: list[RowStageSpec] | None = None  # the candidate's stage plan ("self" = the candidate); default as the bench
+
+    def __post_init__(self):
+        if self.hidden < 0 or self.hidden % 9:
+            raise ConfigError(f"hidden: a multiple of 9 (the nine activations), got {self.hidden}")
+        for k in ("logp_norm", "margin_norm"):
+            v = getattr(self, k)
+            if v is not None and (len(v) != 2 or not v[1] > 0):
+                raise ConfigError(f"{k}: expected [shift, scale] with scale > 0, got {v}")
+
+
+@dataclass
+class StrategySection:
+    """The evolution strategy (``mpo.es``); the defaults are Table 7's."""
+
+    name: Literal["open_es", "snes", "sep_cma_es"] = "open_es"
+    population: int = 256  # members per generation; Open-ES: 128 antithetic pairs
+    sigma: float = 0.03
+    sigma_decay: float = 0.999
+    learning_rate: float = 0.02
+
+    def spec(self) -> StrategySpec:
+        return StrategySpec(self.name, self.population, self.sigma, self.sigma_decay, self.learning_rate)
+
+    def __post_init__(self):
+        self.spec()  # the strategy's own checks
+
+
+@dataclass
+class ComparisonSpec:
+    """The honest result: the found objective retrained with fresh agent seeds and evaluation starts,
+    beside ``baselines``, on ``settings`` (default: the search's), as a bench run (Table 1's layout)."""
+
+    settings: list[SettingSpec] | None = None
+    baselines: list[RowSpec] = field(default_factory=list)
+    agents: int = 25
+    episodes: int = 100
+    seed: int = 1  # agents' shuffling and evaluation starts; the datasets stay the search's
+
+    def __post_init__(self):
+        if self.agents < 2 or self.episodes < 1:
+            raise ConfigError("agents: expected an integer >= 2 (standard errors); episodes: a positive integer")
+
+
+@dataclass(kw_only=True)
+class DiscoverRecipe:
+    kind: Literal["discover"]
+    name: str | None = None
+    description: str | None = None
+    task: Literal["tla", "hopper"]
+    task_params: dict[str, Any] = field(default_factory=dict)
+    agents: AgentsSpec
+    dataset: TrajectoryDataSpec = field(default_factory=TrajectoryDataSpec)
+    setting: SettingSpec
+    search: SearchSpec = field(default_factory=SearchSpec)
+    strategy: StrategySection = field(default_factory=StrategySection)
+    generations: int = 256
+    training: InnerRunSpec = field(default_factory=InnerRunSpec)
+    fitness: EpisodesSpec = field(default_factory=EpisodesSpec)
+    comparison: ComparisonSpec | None = field(default_factory=ComparisonSpec)
+    output_dir: str | None = None
+    nthread: int | None = None
+    seed: int = 0
+
+    def space(self, source: str = "<recipe>"):
+        """The search space (``mpo.search_space.SearchSpace``); ``logp_norm`` null is filled in by the run."""
+        return build_space(self.search, source, self.search.logp_norm or [0.0, 1.0])
+
+    def plan(self, space, source: str = "<recipe>") -> list:
+        """[(objective, epochs, learning rate), ...]; the candidate's stages carry the space's base objective."""
+        return plan_stages(space.base, self.search.stages, self.training, source, "search")
+
+
+def build_space(s: SearchSpec, source: str, logp_norm):
+    from mpo.search_space import SearchSpace
+
+    try:
+        if s.space == "coefficients":
+            if s.objective is None:
+                raise fail(source, "search.objective", "a coefficient search needs its starting objective, "
+                                                       "e.g. {name: cpo, params: {alpha: 1.0, beta: 0.1}}")
+            base = core.objective_from_spec(s.objective, source, "search.objective")
+            return SearchSpace.coefficients(base, s.coefficients)
+        return SearchSpace.learned(s.init, s.learn, s.hidden, logp_norm=tuple(logp_norm),
+                                   margin_norm=tuple(s.margin_norm), **s.params)
+    except ConfigError as e:
+        if str(e).startswith(source):
+            raise
+        key = "search.coefficients" if s.space == "coefficients" else "search"
+        raise fail(source, key, str(e)) from None
+
+
+def discovered_label(r: DiscoverRecipe) -> str:
+    return f"discovered on {r.setting.name}"
+
+
+def comparison_recipe(r: DiscoverRecipe, objective_file: str, output_dir: str) -> dict:
+    """The bench recipe (as data) of the comparison: baselines and the found objective, fresh seeds,
+    the search's datasets."""
+    c = r.comparison
+    settings = c.settings or [r.setting]
+    stages = [core.to_dict(st) for st in r.search.stages] if r.search.stages else None
+    row = {"label": discovered_label(r), "file": objective_file}
+    if stages:
+        row["stages"] = stages
+    return {
+        "kind": "mujoco", "name": f"{r.name}-comparison", "description": f"{r.name}: fresh-seed comparison",
+        "task": r.task, "task_params": dict(r.task_params), "agents": core.to_dict(r.agents),
+        "dataset": {**core.to_dict(r.dataset), "seed": r.dataset.seed if r.dataset.seed is not None else r.seed},
+        "settings": [core.to_dict(s) for s in settings],
+        "objectives": [core.to_dict(b) for b in c.baselines] + [row],
+        "training": {**core.to_dict(r.training), "agents": c.agents},
+        "evaluation": {**core.to_dict(r.fitness), "episodes": c.episodes, "reference_agents": True},
+        "output_dir": output_dir, "nthread": r.nthread, "seed": c.seed,
+    }
+
+
+def recipe_from_dict(data: Mapping, source: str = "recipe") -> DiscoverRecipe:
+    """The validated recipe, or a ConfigError naming file, key path, what was expected, nearest key."""
+    r = build(DiscoverRecipe, data, source)
+    if r.name is not None:
+        core.check_folder_name(r.name, source, "name")
+    if r.generations < 1:
+        raise fail(source, "generations", f"expected a positive integer, got {r.generations}")
+    for key in ("good", "bad"):
+        p = getattr(r.agents, key)
+        found = find_path(p, source)
+        if found is None or not (found / "policy.safetensors").is_file():
+            raise fail(source, f"agents.{key}", f"no checkpoint folder {p!r} (a folder with policy.safetensors)")
+        setattr(r.agents, key, str(found))
+    space = r.space(source)
+    plan = r.plan(space, source)
+    if not any(obj is space.base for obj, _, _ in plan):
+        raise fail(source, "search.stages", "no stage trains the candidate: add {objective: self, epochs: N}")
+    if plan[0][0] is space.base and space.base.needs_reference and r.training.init == "random":
+        raise fail(source, "search", f"{space.base.name!r} needs a reference policy, but agents start from random "
+                                     "initialisation: give it an SFT stage first")
+    if r.dataset.rows < r.training.minibatch_size:
+        raise fail(source, "dataset.rows", f"{r.dataset.rows} rows is fewer than one minibatch")
+    if r.comparison is not None:  # the comparison's bench recipe must validate too (the same schema)
+        try:
+            bench_recipe_from_dict(comparison_recipe(r, "<found objective>", "<run>/comparison") |
+                                   {"objectives": [core.to_dict(b) for b in r.comparison.baselines] or
+                                    [{"label": "SFT", "name": "sft"}]}, source)
+        except ConfigError as e:
+            raise fail(source, "comparison", str(e).removeprefix(f"{source}: ")) from None
+        labels = [b.label for b in r.comparison.baselines]
+        if discovered_label(r) in labels:
+            raise fail(source, "comparison.baselines", f"{discovered_label(r)!r} is the found objective's row label")
+    return r
+
+
+def resolved(r: DiscoverRecipe, source: str | None = None) -> DiscoverRecipe:
+    """A copy with the defaults a run fills in: name, output_dir, the candidate's stage plan."""
+    name = core.default_name(r.name, source, "discover")
+    space = r.space(source or "<recipe>")
+    plan = r.plan(space, source or "<recipe>")
+    stages = [RowStageSpec("self" if obj is space.base else obj.name, ep, lr) for obj, ep, lr in plan]
+    search = dataclasses.replace(r.search, stages=stages)
+    return dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/discover/{name}", search=search)

@@ -1,0 +1,278 @@
+"""Discovery (``mpo discover``): search spaces, the population program, recipes, a toy search with its
+resume, sharding over two devices, and the found objective training a tiny LLM unchanged."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mpo
+from mpo.errors import ConfigError
+from mpo.recipe import load
+from mpo.search_space import SearchSpace
+
+ROOT = Path(__file__).resolve().parents[1]
+TOY = ROOT / "recipes" / "discover" / "toy.yaml"
+
+
+# -- search spaces -------------------------------------------------------------------------------------
+
+
+def _batch(xp=np):
+    rng = np.random.default_rng(0)
+    lw, ll = -rng.uniform(5, 50, 6), -rng.uniform(5, 50, 6)
+    return mpo.PairBatch(xp.asarray(lw), xp.asarray(ll), ref_logp_chosen=xp.asarray(lw + 1.0),
+                         ref_logp_rejected=xp.asarray(ll - 1.0), len_chosen=xp.asarray(np.full(6, 10.0)),
+                         len_rejected=xp.asarray(np.full(6, 12.0)), progress=0.3)
+
+
+def test_coefficient_space_is_log_space_and_exact():
+    base = mpo.objective("cpo", alpha=0.5, beta=0.2)
+    space = SearchSpace.coefficients(base, ["alpha", "beta"])
+    np.testing.assert_allclose(space.x0, np.log([0.5, 0.2]))
+    theta = space.x0 + np.array([0.3, -0.1])
+    want = mpo.objective("cpo", alpha=0.5 * np.exp(0.3), beta=0.2 * np.exp(-0.1))
+    np.testing.assert_allclose(space.at(theta)(_batch()), want(_batch()), rtol=1e-12)
+    found = space.objective(theta)
+    assert found.to_dict()["params"]["alpha"] == pytest.approx(0.5 * np.exp(0.3))
+    assert mpo.objective_from_dict(json.loads(json.dumps(found.to_dict()))).params == found.params
+    real = SearchSpace.coefficients(mpo.objective("simpo", beta=2.0, gamma=-1.0), ["gamma"])
+    assert real.x0.tolist() == [-1.0]  # real hyper-parameters are searched as themselves
+
+
+def test_coefficient_space_under_jax_vmap_matches_each_member():
+    jax = pytest.importorskip("jax")
+    jnp = jax.numpy
+    space = SearchSpace.coefficients(mpo.objective("ta_mpo", beta=0.5, gamma=0.2), ["beta", "gamma"])
+    thetas = np.stack([space.x0, space.x0 + [0.5, -0.3], space.x0 - [0.2, 1.0]])
+    b = _batch(jnp)
+    got = jax.jit(jax.vmap(lambda th: space.at(th)(b)))(jnp.asarray(thetas))
+    for i, th in enumerate(thetas):
+        np.testing.assert_allclose(np.asarray(got[i]), space.objective(th)(_batch()), rtol=2e-5)
+
+
+def test_learned_space_starts_at_its_objective():
+    space = SearchSpace.learned("orpo", learn=["psi", "phi_inv"], hidden=18, lam=0.3)
+    assert space.dim == 2 * (3 * 18 + 1 + 2)
+    np.testing.assert_allclose(space.at(space.x0)(_batch()), mpo.objective("orpo", lam=0.3)(_batch()), rtol=1e-9)
+
+
+@pytest.mark.parametrize("bad, match", [
+    ((mpo.objective("cpo"), ["gama"]), "no numeric hyper-parameter 'gama'"),
+    ((mpo.objective("cpo"), ["length_normalize"]), "no numeric hyper-parameter"),
+    ((mpo.objective("cpo", alpha=0.0), ["alpha"]), "log space"),
+    ((mpo.objective("cpo"), []), "at least one"),
+])
+def test_coefficient_space_refuses(bad, match):
+    with pytest.raises(ConfigError, match=match):
+        SearchSpace.coefficients(*bad)
+
+
+# -- the population program ------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def tiny_data():
+    from bench_mujoco.policy import PolicyConfig, init_params
+
+    rng = np.random.default_rng(0)
+    n, T, config = 8, 12, PolicyConfig(obs_size=5, action_size=2, hidden=(8, 8))
+    data = {}
+    for side in ("c", "r"):
+        data[f"obs_{side}"] = rng.normal(size=(n, T, 5)).astype(np.float32)
+        data[f"raw_{side}"] = rng.normal(size=(n, T, 2)).astype(np.float32)
+        data[f"len_{side}"] = rng.integers(4, T + 1, n).astype(np.int32)
+    return data, config, init_params(config, seed=0)
+
+
+def test_population_trains_as_each_member_alone(tiny_data):
+    """One program with theta vmapped = each member trained alone with its own objective."""
+    from bench_mujoco import offline
+
+    data, config, params = tiny_data
+    space = SearchSpace.coefficients(mpo.objective("cpo", alpha=1.0, beta=0.1), ["alpha", "beta"])
+    thetas = np.stack([space.x0, space.x0 + [1.0, 2.0], space.x0 - [1.0, 0.5]]).astype(np.float32)
+    keys = np.asarray([[0, 1], [0, 1], [5, 7]], np.uint32)
+    init = offline.initial_params(config, 3, params, 0)
+    n_fns = len(offline._EPOCH_FNS)
+    pop, metrics = offline.train_agents(data, [offline.Stage(space.base, 2, space=space)], config, init, keys=keys,
+                                        theta=thetas)
+    assert len(offline._EPOCH_FNS) == n_fns + 1  # one compiled program for the whole population
+    assert metrics["stages"][0]["searched"]
+    for i in range(3):
+        alone, _ = offline.train_agents(data, [offline.Stage(space.objective(thetas[i]), 2)], config,
+                                        offline.initial_params(config, 1, params, 0), keys=keys[i : i + 1])
+        for k in alone:
+            np.testing.assert_allclose(pop[k][i], alone[k][0], rtol=2e-4, atol=2e-6, err_msg=f"member {i}, {k}")
+    assert not np.allclose(pop["policy/hidden_0/kernel"][0], pop["policy/hidden_0/kernel"][1])
+
+
+def test_a_diverging_member_is_flagged_and_the_rest_train_on(tiny_data):
+    from bench_mujoco import offline
+
+    data, config, params = tiny_data
+    space = SearchSpace.coefficients(mpo.objective("cpo"), ["alpha", "beta"])
+    thetas = np.stack([space.x0, [np.nan, 0.0]]).astype(np.float32)
+    stage = offline.Stage(space.base, 1, space=space)
+    init = offline.initial_params(config, 2, params, 0)
+    out, metrics = offline.train_agents(data, [stage], config, init, theta=thetas, on_non_finite="flag", where="gen 3")
+    assert list(metrics["non_finite"]) == ["1"] and "gen 3" in metrics["non_finite"]["1"]
+    assert np.isfinite(out["policy/hidden_0/kernel"][0]).all()
+    with pytest.raises(offline.NonFiniteLoss, match="agent 1"):
+        offline.train_agents(data, [stage], config, init, theta=thetas)
+
+
+SHARD_SCRIPT = r"""
+import json, sys, numpy as np
+sys.path.insert(0, "tests")
+import mpo, jax
+from mpo.search_space import SearchSpace
+from bench_mujoco import offline
+from bench_mujoco.policy import PolicyConfig, init_params
+rng = np.random.default_rng(0)
+config = PolicyConfig(obs_size=5, action_size=2, hidden=(8, 8))
+data = {}
+for s in ("c", "r"):
+    data[f"obs_{s}"] = rng.normal(size=(8, 12, 5)).astype(np.float32)
+    data[f"raw_{s}"] = rng.normal(size=(8, 12, 2)).astype(np.float32)
+    data[f"len_{s}"] = rng.integers(4, 13, 8).astype(np.int32)
+space = SearchSpace.coefficients(mpo.objective("cpo"), ["alpha", "beta"])
+theta = np.stack([space.x0 + d for d in ([0, 0], [1, 1], [-1, 0], [0.5, -1])]).astype(np.float32)
+init = offline.initial_params(config, 4, init_params(config, seed=0), 0)
+out, m = offline.train_agents(data, [offline.Stage(space.base, 2, space=space)], config, init, theta=theta)
+print(json.dumps({"devices": m["xla_cpu"]["devices"], "kernel": np.asarray(out["policy/hidden_0/kernel"]).tolist()}))
+"""
+
+
+@pytest.mark.slow
+def test_population_sharded_over_two_devices_gives_the_one_device_result():
+    results = []
+    for n in (1, 2):
+        env = {**os.environ, "XLA_FLAGS": f"--xla_force_host_platform_device_count={n}", "JAX_PLATFORMS": "cpu"}
+        p = subprocess.run([sys.executable, "-c", SHARD_SCRIPT], cwd=ROOT, env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        results.append(json.loads(p.stdout.strip().splitlines()[-1]))
+    assert [r["devices"] for r in results] == [1, 2]
+    np.testing.assert_allclose(results[1]["kernel"], results[0]["kernel"], rtol=1e-5, atol=1e-7)
+
+
+# -- recipes ----------------------------------------------------------------------------------------------
+
+
+def test_shipped_discovery_recipes_validate():
+    for path in sorted((ROOT / "recipes" / "discover").glob("*.yaml")):
+        r = load(path, kind="discover")
+        assert r.generations >= 1, path
+
+
+@pytest.mark.parametrize("override, match", [
+    ("search.coefficients=[alpha, gama]", "search.coefficients.*gama"),
+    ("search.hidden=10", "hidden: a multiple of 9"),
+    ("strategy.population=7", "even number"),
+    ("strategy.nmae=snes", "strategy.nmae: unknown key"),
+    ("search.objective=null", "search.objective"),
+    ("search.stages=[{objective: sft, epochs: 2}]", "no stage trains the candidate"),
+    ("comparison.baselines=[{label: X, name: dpx}]", "comparison"),
+    ("generations=0", "generations"),
+])
+def test_bad_discovery_recipes_are_refused_naming_the_key(override, match):
+    with pytest.raises(ConfigError, match=match):
+        load(TOY, [override], kind="discover")
+
+
+def test_cli_dry_run_and_bad_key_exit_2(capsys):
+    from mpo.cli import main
+
+    assert main(["discover", str(TOY), "--dry-run"]) == 0
+    out = capsys.readouterr().out
+    assert "kind: discover" in out and "objective: self" in out  # the stage plan spelled out
+    assert main(["discover", str(TOY), "strategy.popluation=8"]) == 2
+    assert "strategy.popluation" in capsys.readouterr().err
+
+
+# -- a toy search, end to end -------------------------------------------------------------------------------
+
+
+def _toy(out, *extra):
+    from bench_mujoco import discover
+
+    return discover.run(load(TOY, [f"output_dir={out}", f"dataset.cache_dir={out.parent / 'cache'}", *extra],
+                             kind="discover"), source=str(TOY))
+
+
+@pytest.fixture(scope="module")
+def toy_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("discover") / "toy"
+    _toy(out)
+    return out
+
+
+@pytest.mark.slow
+def test_toy_search_writes_a_complete_run_folder(toy_run):
+    d = toy_run
+    for name in ("resolved_recipe.yaml", "run.json", "space.json", "objective.json", "fitness.png", "landscape.png",
+                 "table.md", "DONE", "search/es_state.npz", "search/members/gen_0001.json",
+                 "search/objectives/gen_0001.json", "comparison/table.md", "comparison/DONE"):
+        assert (d / name).exists(), name
+    gens = [json.loads(x) for x in (d / "search" / "generations.jsonl").read_text().splitlines()]
+    assert [g["generation"] for g in gens] == [0, 1]
+    assert all(g["best"] >= g["median"] >= g["worst"] for g in gens)
+    members = json.loads((d / "search" / "members" / "gen_0000.json").read_text())
+    assert len(members["fitness"]) == 4 and members["non_finite"] == {}
+    found = mpo.load_objective(d / "objective.json")
+    assert found.name == "cpo"
+    done = json.loads((d / "DONE").read_text())
+    assert done["verdict"]["best_baseline"] in ("SFT", "DPO")
+    assert "discovered on noisy-0.3" in (d / "table.md").read_text()
+    results = json.loads((d / "comparison" / "results.json").read_text())
+    assert {c["objective"] for c in results["cells"]} == {"SFT", "DPO", "discovered on noisy-0.3"}
+    # the comparison reads the search's datasets, with its own (fresh) seed
+    recipe = (d / "comparison" / "resolved_recipe.yaml").read_text()
+    assert "seed: 1" in recipe
+
+
+@pytest.mark.slow
+def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch):
+    """Killed after its first generation, the search resumes and ends where an uninterrupted one ends."""
+    from bench_mujoco import discover
+
+    def killed(*args):
+        raise KeyboardInterrupt
+
+    out = tmp_path / "toy"
+    monkeypatch.setattr(discover, "plot_fitness_safe", killed)  # runs right after a generation's checkpoint
+    with pytest.raises(KeyboardInterrupt):
+        _toy(out, "comparison=null")
+    assert not (out / "DONE").exists() and not (out / "objective.json").exists()
+    assert len((out / "search" / "generations.jsonl").read_text().splitlines()) == 1
+    monkeypatch.undo()
+    _toy(out, "comparison=null")
+    want = [json.loads(x) for x in (toy_run / "search" / "generations.jsonl").read_text().splitlines()]
+    got = [json.loads(x) for x in (out / "search" / "generations.jsonl").read_text().splitlines()]
+    for w, g in zip(want, got, strict=True):
+        assert {k: v for k, v in w.items() if k != "wall_s"} == {k: v for k, v in g.items() if k != "wall_s"}
+    assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
+
+
+@pytest.mark.slow
+def test_found_objective_trains_a_tiny_llm_unchanged(toy_run, tmp_path):
+    pytest.importorskip("trl")
+    import llm_helpers as H
+
+    from mpo.cli import main
+
+    model = H.save_tiny_model(tmp_path / "tiny-llama")
+    rows = H.write_rows(tmp_path / "prefs.jsonl", n=16, seed=0)
+    out = tmp_path / "llm-run"
+    recipe = H.tiny_recipe(model, rows, out, {"file": str(toy_run / "objective.json")},
+                           [{"name": "po", "kind": "po", "epochs": 1, "learning_rate": 1e-3}])
+    assert main(["train", str(H.write_recipe(tmp_path / "found.yaml", recipe))]) == 0
+    info = json.loads((out / "run.json").read_text())
+    assert info["objectives"]["po"] == mpo.load_objective(toy_run / "objective.json").to_dict()
