@@ -69,29 +69,12 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
         log.info("%s is complete already", folder.path)
         return folder.path
 
-    from . import dataset as ds, offline
-    from .runner import build_datasets
-    from .tasks import get_task
-
-    # 1. The setting's dataset and the starting agents.
-    task = get_task(r.task, **r.task_params)
-    setting = ds.Setting(r.setting.name, r.setting.kind, r.setting.flip)
-    pool_dir = build_datasets(_dataset_view(r), task)[setting.pool]
-    pool = ds.read_pool(pool_dir)
-    data = ds.preference_arrays(pool, ds.read_labels(pool_dir, setting, r.dataset.judge_temperature))
-    bad_params, config, _ = ds.load_agent(r.agents.bad)
-    normalizer = None if r.training.init == "bad" else offline.dataset_normalizer(pool["obs"], pool["length"])
-    start = offline.initial_params(config, 1, bad_params if r.training.init == "bad" else "random", r.seed,
-                                   normalizer=normalizer)
-    import jax.numpy as jnp
-
-    start_logps = np.asarray(offline.reference_logps(start, {k: jnp.asarray(v) for k, v in data.items()}, config))[0]
-
-    # 2. The search.
-    space = _space(r, source, start_logps)
+    # 1-2. The setting's dataset, the starting agent, the space; then the search.
+    p = prepare(r, source)
+    space = p.space
     folder.write_json("space.json", {"kind": space.kind, "start": space.base.to_dict(), "dim": space.dim,
                                      "start_description": space.describe(), "coefficients": list(space.names)})
-    fitness = make_fitness(r, space, data, config, start, task, folder.path / "search" / "members")
+    fitness = make_fitness(r, space, p.data, p.config, p.start, p.task, folder.path / "search" / "members")
     t0 = time.time()
     result = _search(r, space, fitness, folder.path / "search")
     search_s = time.time() - t0
@@ -103,7 +86,7 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     save_objective(found, folder.file("objective.json"))
     plot_fitness(result.generations, folder.file("fitness.png"), r.name)
     plot_landscape({"start: " + space.describe(): space.base, "found: " + _short(space, result.mean): found},
-                   start_logps, folder.file("landscape.png"))
+                   p.start_logps, folder.file("landscape.png"))
 
     # 4. The comparison, with fresh seeds.
     verdict = None
@@ -121,6 +104,34 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
                   found=space.describe(result.mean) if space.kind == "coefficients" else space.base.name,
                   verdict=None if verdict is None else {k: v for k, v in verdict.items() if k != "text"})
     return folder.path
+
+
+def prepare(r: DiscoverRecipe, source: str | None = None):
+    """What every generation shares: the task, the setting's preference arrays (the bench's datasets,
+    from its cache), the policy network, the starting agent (one, stacked), the training pairs'
+    log-likelihoods under it (N, 2), and the search space."""
+    from types import SimpleNamespace
+
+    import jax.numpy as jnp
+
+    from . import dataset as ds, offline
+    from .runner import build_datasets
+    from .tasks import get_task
+
+    task = get_task(r.task, **r.task_params)
+    setting = ds.Setting(r.setting.name, r.setting.kind, r.setting.flip)
+    pool_dir = build_datasets(_dataset_view(r), task)[setting.pool]
+    pool = ds.read_pool(pool_dir)
+    data = ds.preference_arrays(pool, ds.read_labels(pool_dir, setting, r.dataset.judge_temperature))
+    bad_params, config, _ = ds.load_agent(r.agents.bad)
+    if r.training.init == "bad":
+        start = offline.initial_params(config, 1, bad_params, r.seed)
+    else:
+        norm = offline.dataset_normalizer(pool["obs"], pool["length"])
+        start = offline.initial_params(config, 1, "random", r.seed, normalizer=norm)
+    start_logps = np.asarray(offline.reference_logps(start, {k: jnp.asarray(v) for k, v in data.items()}, config))[0]
+    return SimpleNamespace(task=task, data=data, config=config, start=start, start_logps=start_logps,
+                           space=_space(r, source, start_logps))
 
 
 def _dataset_view(r: DiscoverRecipe):

@@ -105,17 +105,22 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
 
         from .mjx_env import make_env, rollout
 
+        import json
+
         env = make_env(task)
         p = {k: jnp.asarray(v) for k, v in params.items()}
         start = (jnp.asarray(q, jnp.float32), jnp.asarray(qd, jnp.float32))
 
-        def policy(obs, key):
+        def policy(p, obs, key):
             o = obs.reshape(n_agents, episodes, -1)
             noise = None if deterministic else jax.random.normal(key, (n_agents, episodes, config.action_size))
             a = jax.vmap(lambda pa, oa, na: act(jnp, pa, oa, config, na)[0], in_axes=(0, 0, None if noise is None else 0))(p, o, noise)
             return a.reshape(n, config.action_size)
 
-        res = rollout(env, policy, jax.random.PRNGKey(seed + 1), n, episode_length, start=start)
+        # the program depends on the task, the network and the sizes, not on the parameters: compiled once
+        cache = ("evaluate_agents", json.dumps(task.to_dict(), sort_keys=True), config, deterministic, n_agents, episodes)
+        res = rollout(env, policy, jax.random.PRNGKey(seed + 1), n, episode_length, start=start, policy_params=p,
+                      cache_key=cache)
     else:
         from mpo.errors import ConfigError, nearest
 

@@ -107,9 +107,17 @@ def make_env(task: str | Task, **overrides):
     return MjxAnt(task) if isinstance(task, AntTask) else MjxHopper(task)
 
 
+_ROLLOUTS: dict = {}  # cache_key -> the jitted rollout program
+
+
 def rollout(env, policy: Callable, key, n_episodes: int, episode_length: int | None = None,
-            start=None, record: bool = False, deterministic: bool = True):
+            start=None, record: bool = False, deterministic: bool = True, policy_params=None, cache_key=None):
     """Run ``n_episodes`` episodes of ``policy(obs, key) -> action`` (batched over episodes).
+
+    With ``policy_params`` the policy is ``policy(policy_params, obs, key)`` and the parameters are an
+    argument of the compiled program, so with a ``cache_key`` (naming everything else the program
+    depends on: task, policy, sizes) new parameters reuse it instead of compiling again (a search
+    evaluates a new population every generation).
 
     ``start``: optional (qpos, qvel) arrays of shape (n_episodes, nq), (n_episodes, nv); else brax resets
     from ``key``. Returns a dict of numpy arrays: ``reward`` and ``alive`` (T, n) where ``alive`` is 1
@@ -124,7 +132,7 @@ def rollout(env, policy: Callable, key, n_episodes: int, episode_length: int | N
     T = int(episode_length or env.task.episode_length)
     k_reset, k_act = jax.random.split(key)
 
-    def run(k_reset, k_act, q0, qd0):
+    def run(params, k_reset, k_act, q0, qd0):
         if q0 is None:
             states = jax.vmap(env.reset)(jax.random.split(k_reset, n_episodes))
         else:
@@ -132,7 +140,7 @@ def rollout(env, policy: Callable, key, n_episodes: int, episode_length: int | N
 
         def body(carry, k):
             st, alive = carry
-            a = policy(st.obs, k)
+            a = policy(st.obs, k) if params is None else policy(params, st.obs, k)
             nxt = jax.vmap(env.step)(st, a)
             r = nxt.reward * alive
             out = {"reward": r, "alive": alive}
@@ -147,7 +155,15 @@ def rollout(env, policy: Callable, key, n_episodes: int, episode_length: int | N
         return outs
 
     q0, qd0 = (None, None) if start is None else (jp.asarray(start[0]), jp.asarray(start[1]))
-    outs = jax.jit(run)(k_reset, k_act, q0, qd0)
+    key_ = None if cache_key is None else (cache_key, n_episodes, T, record, start is None)
+    fn = _ROLLOUTS.get(key_) if key_ is not None else None
+    if fn is None:
+        fn = jax.jit(run)
+        if key_ is not None:
+            if len(_ROLLOUTS) > 16:
+                _ROLLOUTS.clear()
+            _ROLLOUTS[key_] = fn
+    outs = fn(policy_params, k_reset, k_act, q0, qd0)
     outs = jax.tree_util.tree_map(np.asarray, outs)
     res = {"reward": outs["reward"], "alive": outs["alive"], "return": outs["reward"].sum(0),
            "length": outs["alive"].sum(0)}
