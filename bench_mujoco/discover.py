@@ -46,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from mpo import distributed
 from mpo.recipe import dump_yaml, load
 from mpo.run_folder import RunFolder, write_json_atomic, write_text_atomic
 
@@ -65,19 +66,28 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
         recipe = load_recipe(recipe, overrides)
     r = resolved(recipe, source)
     folder = RunFolder(r.output_dir)
-    if not folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed):
+    writer = distributed.is_writer()  # with several processes, process 0 alone writes
+    if folder.done or (writer and not folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed,
+                                                    processes=distributed.process_count())):
         log.info("%s is complete already", folder.path)
         return folder.path
 
     # 1-2. The setting's dataset, the starting agent, the space; then the search.
-    p = prepare(r, source)
+    if writer:
+        p = prepare(r, source)  # builds missing datasets into the cache ...
+    distributed.barrier("datasets")
+    if not writer:
+        p = prepare(r, source)  # ... which the other processes then read
     space = p.space
-    folder.write_json("space.json", {"kind": space.kind, "start": space.base.to_dict(), "dim": space.dim,
-                                     "start_description": space.describe(), "coefficients": list(space.names)})
+    if writer:
+        folder.write_json("space.json", {"kind": space.kind, "start": space.base.to_dict(), "dim": space.dim,
+                                         "start_description": space.describe(), "coefficients": list(space.names)})
     fitness = make_fitness(r, space, p.data, p.config, p.start, p.task, folder.path / "search" / "members")
     t0 = time.time()
     result = _search(r, space, fitness, folder.path / "search")
     search_s = time.time() - t0
+    if not writer:
+        return folder.path
 
     # 3. The answer: the strategy's mean.
     from mpo.objective_file import save_objective
@@ -178,10 +188,13 @@ def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_di
 
     def fitness(population, keys):
         g = fitness.generation
-        pop = np.asarray(population, np.float32)
+        everyone = np.asarray(population, np.float32)
+        kall = np.asarray(jax.random.key_data(keys), np.uint32)
+        mine = distributed.member_slice(everyone.shape[0])  # all members with one process
+        pop, kdata = everyone[mine], kall[mine]
         P = pop.shape[0]
-        kdata = np.asarray(jax.random.key_data(keys), np.uint32)
-        bar = tqdm(total=epochs, unit="epoch", leave=False, position=1, desc=f"  generation {g}: {P} agents")
+        bar = tqdm(total=epochs, unit="epoch", leave=False, position=1, desc=f"  generation {g}: {P} agents",
+                   disable=not distributed.is_writer())
         done = 0
 
         def tick(n):
@@ -191,7 +204,7 @@ def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_di
         try:
             init = start
             if prefix:  # candidate-independent: one agent, then every member starts from it
-                init, _ = offline.train_agents(data, prefix, config, start, optimizer, keys=kdata[:1], progress_fn=tick,
+                init, _ = offline.train_agents(data, prefix, config, start, optimizer, keys=kall[:1], progress_fn=tick,
                                                where=f"generation {g}, shared stages")
                 done = sum(s.epochs for s in prefix)
             init = {k: np.repeat(v, P, 0) for k, v in init.items()}
@@ -205,15 +218,19 @@ def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_di
         for a in failed:  # evaluate the start instead of NaN weights; the fitness is NaN anyway
             for k in params:
                 params[k][a] = init[k][a]
-        eval_seed = int(kdata[0, 0] % (2**31 - 1))
+        eval_seed = int(kall[0, 0] % (2**31 - 1))  # the same starts for every member, on every process
         t1 = time.time()
         res = evaluate_agents(params, config, task, r.fitness.episodes, eval_seed, r.fitness.engine,
-                              r.fitness.deterministic, r.fitness.episode_length, r.nthread)
+                              r.fitness.deterministic, r.fitness.episode_length, r.nthread, common_noise=True)
         fit = res["return"].mean(1).astype(np.float64)
         fit[failed] = np.nan
+        fit = distributed.gather(fit)  # every member's, in member order, on every process
+        if not distributed.is_writer():
+            return fit
         write_json_atomic(members_dir / f"gen_{g:04d}.json", {
             "generation": g, "fitness": [None if not np.isfinite(f) else float(f) for f in fit],
-            "non_finite": metrics["non_finite"], "eval_seed": eval_seed, "train_s": round(train_s, 2),
+            "non_finite": {str(int(a) + mine.start): m for a, m in metrics["non_finite"].items()},  # this process's
+            "processes": distributed.process_count(), "eval_seed": eval_seed, "train_s": round(train_s, 2),
             "eval_s": round(time.time() - t1, 2), "agents_per_minute": round(P / (train_s / 60.0), 2)})
         for a in failed:
             log.warning("generation %d, member %d diverged (worst rank): %s", g, a, metrics["non_finite"][str(a)])

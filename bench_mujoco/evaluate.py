@@ -75,11 +75,13 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
 
 def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: int = 100, seed: int = 0,
                     engine: str = "mujoco", deterministic: bool = False, episode_length: int | None = None,
-                    nthread: int | None = None, show_progress: bool = False) -> dict:
+                    nthread: int | None = None, show_progress: bool = False, common_noise: bool = False) -> dict:
     """Returns of many agents at once: ``params`` stacked (leading axis = agent), ``episodes`` each.
 
     Every agent meets the same ``episodes`` start states (drawn from ``seed``), so differences
-    between agents are not differences of luck in the starts. Returns ``return`` and ``length``
+    between agents are not differences of luck in the starts. With ``common_noise`` they also meet
+    the same action noise in their j-th episode (a search's common random numbers), and an agent's
+    returns are the same whatever other agents share the call. Returns ``return`` and ``length``
     arrays of shape (agents, episodes)."""
     from .native import start_states
 
@@ -93,7 +95,8 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
         from .policy import StackedPolicy
 
         with NativeEngine(task, nthread=nthread) as eng:
-            pol = StackedPolicy(params, config, np.repeat(np.arange(n_agents), episodes), deterministic)
+            pol = StackedPolicy(params, config, np.repeat(np.arange(n_agents), episodes), deterministic,
+                                np.tile(np.arange(episodes), n_agents) if common_noise else None)
             res = run_episodes(eng, pol, n, np.random.default_rng([seed, 8]), episode_length, start=(q, qd),
                                show_progress=show_progress)
     elif engine == "mjx":
@@ -113,12 +116,19 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
 
         def policy(p, obs, key):
             o = obs.reshape(n_agents, episodes, -1)
-            noise = None if deterministic else jax.random.normal(key, (n_agents, episodes, config.action_size))
+            if deterministic:
+                noise = None
+            elif common_noise:  # one draw per episode index, shared by the agents
+                noise = jnp.broadcast_to(jax.random.normal(key, (episodes, config.action_size)),
+                                         (n_agents, episodes, config.action_size))
+            else:
+                noise = jax.random.normal(key, (n_agents, episodes, config.action_size))
             a = jax.vmap(lambda pa, oa, na: act(jnp, pa, oa, config, na)[0], in_axes=(0, 0, None if noise is None else 0))(p, o, noise)
             return a.reshape(n, config.action_size)
 
         # the program depends on the task, the network and the sizes, not on the parameters: compiled once
-        cache = ("evaluate_agents", json.dumps(task.to_dict(), sort_keys=True), config, deterministic, n_agents, episodes)
+        cache = ("evaluate_agents", json.dumps(task.to_dict(), sort_keys=True), config, deterministic, common_noise,
+                 n_agents, episodes)
         res = rollout(env, policy, jax.random.PRNGKey(seed + 1), n, episode_length, start=start, policy_params=p,
                       cache_key=cache)
     else:

@@ -260,24 +260,34 @@ class StackedPolicy:
     """Many agents in one batch of environments, in numpy: environment ``i`` is run by agent
     ``agent_of[i]``. ``params`` are stacked (leading axis = agent). Called by ``run_episodes`` with
     the indices of the live environments; each row goes through its agent's network
-    (``forward_reproducible`` with per-row tensors: the same bits as that agent alone)."""
+    (``forward_reproducible`` with per-row tensors: the same bits as that agent alone).
+
+    ``noise_of`` (optional): environment -> row of the action noise. By default every environment
+    has its own noise; with ``noise_of[i]`` = the episode index of environment ``i``, every agent
+    meets the same noise in its j-th episode (common random numbers: what an ES compares), and an
+    agent's returns do not depend on how many other agents share the batch."""
 
     indexed = True
 
     def __init__(self, params: Mapping[str, np.ndarray], config: PolicyConfig, agent_of: np.ndarray,
-                 deterministic: bool = False):
+                 deterministic: bool = False, noise_of: np.ndarray | None = None):
         self.stacked = {k: np.asarray(v, dtype=np.float64) for k, v in params.items()}
         self.config = config
         self._cached_index, self._cached = None, {}
         self.agent_of = np.asarray(agent_of)
         self.deterministic = deterministic
+        self.noise_of = None if noise_of is None else np.asarray(noise_of)
 
     def __call__(self, obs: np.ndarray, rng: np.random.Generator | None, env_index: np.ndarray):
         noise = None
         if not self.deterministic:
-            # one draw for every environment, live or not, so an agent's noise does not depend on
-            # which other environments have ended
-            noise = rng.standard_normal((self.agent_of.size, self.config.action_size))[env_index]
+            # one draw for every environment (or noise row), live or not, so an agent's noise does not
+            # depend on which other environments have ended
+            if self.noise_of is None:
+                noise = rng.standard_normal((self.agent_of.size, self.config.action_size))[env_index]
+            else:
+                rows = rng.standard_normal((int(self.noise_of.max()) + 1, self.config.action_size))
+                noise = rows[self.noise_of[env_index]]
         return forward_reproducible(self._rows(env_index), obs, self.config, noise)
 
     def _rows(self, env_index: np.ndarray) -> dict[str, np.ndarray]:

@@ -122,11 +122,19 @@ def generation_stats(fitness: np.ndarray, sigma, wall_s: float, generation: int)
 
 def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: int = 0, folder=None,
            on_generation: Callable[[int, np.ndarray, dict], None] | None = None,
-           show_progress: bool = True) -> SearchResult:
+           show_progress: bool = True, writer: bool | None = None) -> SearchResult:
     """Run (or resume, from ``folder``) ``generations`` generations; see the module docstring.
-    ``on_generation(generation, mean, stats)`` runs after each (e.g. to write the current mean as a file)."""
+    ``on_generation(generation, mean, stats)`` runs after each (e.g. to write the current mean as a file).
+
+    Several processes (``mpo.distributed``) run this same loop; ``fitness`` returns the gathered
+    fitness of the whole population on each, so every process makes the same update, and only the
+    ``writer`` (default: process 0) writes the folder's files."""
     import jax
     import jax.numpy as jnp
+
+    from . import distributed
+
+    writer = distributed.is_writer() if writer is None else writer
 
     es, params = make_strategy(spec, x0)
     key = jax.random.key(seed)
@@ -135,7 +143,8 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
     start, history = 0, []
     folder = Path(folder) if folder is not None else None
     if folder is not None:
-        folder.mkdir(parents=True, exist_ok=True)
+        if writer:
+            folder.mkdir(parents=True, exist_ok=True)
         ckpt, log_path = folder / "es_state.npz", folder / "generations.jsonl"
         if ckpt.exists():
             state, start, key = _load_state(ckpt, state)
@@ -143,7 +152,7 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
                 history = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()][:start]
     ask, tell = jax.jit(es.ask), jax.jit(es.tell)
     bar = None
-    if show_progress:
+    if show_progress and writer:
         from tqdm import tqdm
 
         bar = tqdm(total=generations, initial=start, unit="gen", desc=f"{spec.name} x{spec.population}")
@@ -159,7 +168,7 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
         state, _ = tell(k_tell, population, -jnp.asarray(shaped, jnp.float32), state, params)  # evosax minimises
         stats = generation_stats(fit, getattr(state, "std", 0.0), time.perf_counter() - t0, g)
         history.append(stats)
-        if folder is not None:
+        if folder is not None and writer:
             _save_state(folder / "es_state.npz", state, g + 1, key)
             with atomic_path(folder / "generations.jsonl") as tmp:
                 tmp.write_text("".join(json.dumps(h) + "\n" for h in history))

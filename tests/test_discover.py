@@ -276,3 +276,31 @@ def test_found_objective_trains_a_tiny_llm_unchanged(toy_run, tmp_path):
     assert main(["train", str(H.write_recipe(tmp_path / "found.yaml", recipe))]) == 0
     info = json.loads((out / "run.json").read_text())
     assert info["objectives"]["po"] == mpo.load_objective(toy_run / "objective.json").to_dict()
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_processes_search_as_one(toy_run, tmp_path):
+    """Two processes (jax.distributed over gloo on CPU), each training half the members, make the same
+    search as one process: the same fitnesses and the same answer."""
+    out, port = tmp_path / "toy2", _free_port()
+    env = {**os.environ, "TQDM_DISABLE": "1"}
+    cmd = [sys.executable, "-m", "mpo.cli", "discover", str(TOY), f"output_dir={out}", "comparison=null",
+           f"dataset.cache_dir={toy_run.parent / 'cache'}", "--coordinator", f"localhost:{port}", "--num-processes", "2"]
+    procs = [subprocess.Popen([*cmd, "--process-id", str(i)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True) for i in (0, 1)]
+    logs = [p.communicate(timeout=600)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], logs[0][-3000:] + logs[1][-3000:]
+    want = [json.loads(x) for x in (toy_run / "search" / "generations.jsonl").read_text().splitlines()]
+    got = [json.loads(x) for x in (out / "search" / "generations.jsonl").read_text().splitlines()]
+    for w, g in zip(want, got, strict=True):
+        assert {k: v for k, v in w.items() if k != "wall_s"} == {k: v for k, v in g.items() if k != "wall_s"}
+    assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
+    assert json.loads((out / "search" / "members" / "gen_0000.json").read_text())["processes"] == 2
