@@ -288,7 +288,7 @@ def shard_agents(tree):
 def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config: PolicyConfig,
                  params: Mapping[str, np.ndarray], optimizer: OptimizerSettings = OptimizerSettings(), seed: int = 0,
                  progress_fn: Callable[[int], Any] | None = None, where: str = "", theta=None, keys=None,
-                 on_non_finite: str = "raise") -> tuple[dict, dict]:
+                 on_non_finite: str = "raise", on_epoch: Callable | None = None) -> tuple[dict, dict]:
     """Train the stacked agents ``params`` (leading axis A) through ``stages`` on the preference data.
 
     ``data``: obs_c, raw_c, len_c, obs_r, raw_r, len_r (numpy). Returns (final stacked params as numpy,
@@ -299,7 +299,11 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
     ``space``; ``keys`` (A, 2) the agents' shuffling keys (default: split from ``seed``), so antithetic
     partners can share theirs. ``on_non_finite``: "raise" stops at the first non-finite loss or
     gradient (naming stage, epoch, agent and step); "flag" lets the other agents train on and lists
-    the failed ones in ``metrics["non_finite"]`` ({agent: where}), as a search needs."""
+    the failed ones in ``metrics["non_finite"]`` ({agent: where}), as a search needs.
+
+    ``on_epoch(stage_index, epoch, params, keys, rows)`` is called after each epoch with the stacked
+    parameters and shuffling keys (numpy) and the stage's per-epoch metric rows so far: the state
+    another run can start from (``keys=``, ``params=``) to continue exactly as this one would."""
     xla_cpu = pin_xla_cpu()  # before the first JAX computation of the process, if this is it
     import jax
     import jax.numpy as jnp
@@ -353,6 +357,8 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
                 failed[a] = msg
             rows.append({k: v.mean(1).tolist() for k, v in m.items()})
             done_epochs += 1
+            if on_epoch is not None:
+                on_epoch(si, e, {k: np.asarray(v) for k, v in {**train, **fixed}.items()}, np.asarray(keys), list(rows))
             if progress_fn is not None:
                 progress_fn(done_epochs)
         history.append({"stage": stage.name or obj.name, "objective": obj.to_dict(), "epochs": stage.epochs,

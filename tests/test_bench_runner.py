@@ -193,6 +193,29 @@ def test_resume_trains_only_unfinished_cells(bench, monkeypatch):
     assert len(calls) == 1
 
 
+def test_dpo_starts_from_the_sft_cells_first_epochs_exactly(bench):
+    """DPO's SFT epoch is the SFT cell's first epoch (same start, seed, data): it is not trained twice,
+    and retraining the DPO cell alone (the SFT cell read back, so nothing to share) gives the same agents."""
+    from safetensors.numpy import load_file
+
+    cell = bench.run / "cells" / "base" / "DPO"
+    metrics = json.loads((cell / "metrics.json").read_text())
+    assert metrics["stages"][0]["shared_with"] == "SFT" and metrics["stages"][0]["epochs"] == 1
+    assert [s["stage"] for s in metrics["stages"]] == ["0-sft", "1-dpo"]
+    before = load_file(str(cell / "params.safetensors"))
+    returns = json.loads((cell / "returns.json").read_text())["returns"]
+    (cell / "DONE").unlink()
+    (bench.run / "DONE").unlink()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["bench", str(bench.path)]) == 0
+    alone = json.loads((cell / "metrics.json").read_text())
+    assert "shared_with" not in alone["stages"][0]
+    after = load_file(str(cell / "params.safetensors"))
+    for k in before:
+        np.testing.assert_array_equal(after[k], before[k], err_msg=k)
+    assert json.loads((cell / "returns.json").read_text())["returns"] == returns
+
+
 def test_a_different_recipe_into_the_same_folder_is_refused(bench, capsys):
     before = (bench.run / "resolved_recipe.yaml").read_text()
     assert main(["bench", str(bench.path), "training.learning_rate=0.01"]) == 2
