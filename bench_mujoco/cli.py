@@ -19,6 +19,8 @@ from __future__ import annotations
 import json
 import logging
 
+from mpo.cli_args import add_recipe_arguments, recipe_command
+
 log = logging.getLogger("bench_mujoco.cli")
 
 
@@ -87,26 +89,12 @@ def cmd_evaluate(args) -> int:
     return 0
 
 
-def cmd_run(args) -> int:
-    from .runner import load_recipe
-
-    recipe = load_recipe(args.recipe, args.overrides)  # validated before anything heavy loads
-    if args.dry_run:
-        from mpo.recipe import print_resolved
-
-        from .recipe import resolved
-
-        print_resolved(resolved(recipe, args.recipe))
-        return 0
-    from .runner import run
-
+def _pin_before_run(args) -> None:
     _pin_xla_cpu()
-    run_dir = run(recipe, source=args.recipe)
-    table = run_dir / "table.md"
-    if table.exists():
-        print(table.read_text())
-    print(f"run folder: {run_dir} (table.md, plot.png, results.json)")
-    return 0
+
+
+cmd_run = recipe_command("bench_mujoco.runner:load_recipe", "bench_mujoco.recipe:resolved", "bench_mujoco.runner:run",
+                         "table.md, plot.png, results.json", _pin_before_run)
 
 
 def cmd_dataset(args) -> int:
@@ -158,11 +146,12 @@ def register(sub) -> None:
                                             "evaluation, table.md and plot.png"),
                            ("dataset", cmd_dataset, "build (or reuse from the cache) a recipe's preference datasets")):
         s = bsub.add_parser(name, help=text)
-        s.add_argument("recipe", help="a bench recipe YAML file (recipes/mujoco/...)")
-        s.add_argument("overrides", nargs="*", metavar="key.sub=value",
-                       help="recipe overrides, values read as YAML (training.agents=5, dataset.rows=64)")
         if name == "run":
-            s.add_argument("--dry-run", action="store_true", help="validate and print the resolved recipe, run nothing")
+            add_recipe_arguments(s, "a bench (kind: mujoco)", "training.agents=5, dataset.rows=64")
+        else:
+            s.add_argument("recipe", help="a bench recipe YAML file (recipes/mujoco/...)")
+            s.add_argument("overrides", nargs="*", metavar="key.sub=value",
+                           help="recipe overrides, values read as YAML (training.agents=5, dataset.rows=64)")
         s.set_defaults(fn=fn)
 
     s = bsub.add_parser("experts", help="train an expert with brax PPO (mjx engine) and write checkpoint + manifest")

@@ -321,7 +321,12 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMRecipe:
 
 
 def resolved(r: LLMRecipe, source: str | None = None) -> LLMRecipe:
-    """A copy with the defaults a run fills in: output_dir, name (from the file name)."""
+    """A copy with the defaults a run fills in: output_dir, name (from the file name), which must be a
+    plain name (it names the run's folder)."""
+    from mpo.inputs import path_name
+
     name = default_name(r.name, source, "run")
+    path_name(name, "name", "it names the run (and its default output_dir runs/llm/<name>); set name: to a "
+                            "plain name, or output_dir: to the folder you want")
     out = r.output_dir or f"runs/llm/{name}"
     return dataclasses.replace(r, name=name, output_dir=out)

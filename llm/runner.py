@@ -28,7 +28,7 @@ import shutil
 from pathlib import Path
 
 from mpo.errors import ConfigError, NonFiniteError, nearest
-from mpo.inputs import path_name, read_text
+from mpo.inputs import read_text
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import (check_same_recipe, is_done, mark_done, mark_failed, read_done, write_json_atomic,
@@ -171,8 +171,6 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     elif overrides:
         raise ConfigError("train(): overrides apply to a recipe file; apply them before validating a recipe object")
     r = resolved(recipe, source)
-    path_name(r.name, "name", "it names the run (and its default output_dir runs/llm/<name>); set name: to a "
-                              "plain name, or output_dir: to the folder you want")
     run_dir = Path(r.output_dir)
     text = dump_yaml(r)
 

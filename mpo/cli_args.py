@@ -1,10 +1,56 @@
-"""Argument types every ``mpo`` subcommand uses for numbers with a range: a value out of range is refused
-by argparse (exit status 2, naming the option and the range), before any work starts."""
+"""What every ``mpo`` subcommand shares on the command line: argument types for numbers with a range (a
+value out of range is refused by argparse, exit status 2, naming the option and the range, before any
+work starts), and the shape of a recipe command (``mpo bench|discover|rl|train RECIPE [key.sub=value
+...] [--dry-run]``)."""
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import math
+import os
+from typing import Callable
+
+
+def add_recipe_arguments(parser, what: str, example: str, nothing: str = "run nothing") -> None:
+    """The recipe file, its overrides and ``--dry-run``."""
+    parser.add_argument("recipe", help=f"{what} recipe YAML file")
+    parser.add_argument("overrides", nargs="*", metavar="key.sub=value",
+                        help=f"recipe overrides, values read as YAML ({example})")
+    parser.add_argument("--dry-run", action="store_true", help=f"validate and print the resolved recipe, {nothing}")
+
+
+def _named(ref: str) -> Callable:
+    module, attr = ref.split(":")
+    return getattr(importlib.import_module(module), attr)
+
+
+def recipe_command(load: str, resolve: str, run: str, outputs: str = "", before_run: Callable | None = None):
+    """``cmd(args)`` for a recipe command. ``load``, ``resolve`` and ``run`` name functions as
+    ``"module:function"``, imported when the command runs (so ``mpo --help`` stays light):
+    ``load(path, overrides)`` validates before anything heavy loads; ``--dry-run`` prints
+    ``resolve(recipe, source)``; otherwise ``before_run(args)``, then ``run(recipe, source=path)``
+    returns the run folder, whose ``table.md`` (if any) is printed with the folder (by the main
+    process only, under torchrun or accelerate)."""
+
+    def cmd(args) -> int:
+        recipe = _named(load)(args.recipe, args.overrides)
+        if args.dry_run:
+            from .recipe import print_resolved
+
+            print_resolved(_named(resolve)(recipe, args.recipe))
+            return 0
+        if before_run is not None:
+            before_run(args)
+        run_dir = _named(run)(recipe, source=args.recipe)
+        if os.environ.get("RANK", "0") == "0":
+            table = run_dir / "table.md"
+            if table.exists():
+                print(table.read_text())
+            print(f"run folder: {run_dir}" + (f" ({outputs})" if outputs else ""))
+        return 0
+
+    return cmd
 
 
 def _number(kind, text: str):

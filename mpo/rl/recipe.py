@@ -194,8 +194,9 @@ def _exact_fits(source, where, k, n: NetworkSpec):
                                    f"for the exact checks (8 with 2 states and 2 actions fit)")
 
 
-def resolved(r: RLRecipe) -> RLRecipe:
-    """Defaults spelled out: the output folder and the network's seed."""
+def resolved(r: RLRecipe, source: str | None = None) -> RLRecipe:
+    """Defaults spelled out: the output folder and the network's seed (``source`` is not needed: the
+    name is required)."""
     import dataclasses
 
     net = dataclasses.replace(r.network, seed=r.seed if r.network.seed is None else r.network.seed)
