@@ -63,9 +63,10 @@ class StrategySection:
     sigma: float = 0.03
     sigma_decay: float = 0.999
     learning_rate: float = 0.02
+    shaping: Literal["centered_rank", "pair_rank"] = "centered_rank"  # Open-ES's fitness shaping
 
     def spec(self) -> StrategySpec:
-        return StrategySpec(self.name, self.population, self.sigma, self.sigma_decay, self.learning_rate)
+        return StrategySpec(self.name, self.population, self.sigma, self.sigma_decay, self.learning_rate, self.shaping)
 
     def __post_init__(self):
         self.spec()  # the strategy's own checks

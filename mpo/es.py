@@ -16,7 +16,10 @@ median, worst, sigma, non-finite count, wall seconds) and checkpoints the strate
 ``search`` again on the folder resumes there and ends where an uninterrupted search ends.
 
 Table 7 of the MPO chapter is ``StrategySpec()``'s defaults: Open-ES with 128 antithetic pairs, sigma
-0.03 decaying by 0.999 per generation, Adam at 0.02, centred-rank fitness shaping.
+0.03 decaying by 0.999 per generation, Adam at 0.02, centred-rank fitness shaping. ``shaping="pair_rank"``
+is chapter 4's per-pair rank transform (L10500-10503): within each antithetic pair the better member
+gets 1 and the other 0, so a pair contributes the sign of its difference, whatever the scale of the
+task it was scored on (what a multi-task search needs).
 """
 
 from __future__ import annotations
@@ -33,6 +36,18 @@ from .errors import ConfigError, FileFormatError
 from .run_folder import atomic_path
 
 STRATEGIES = ("open_es", "snes", "sep_cma_es")
+SHAPINGS = ("centered_rank", "pair_rank")
+
+
+def pair_rank_shaping(population, fitness, state, params):
+    """Chapter 4's per-pair rank transform, in evosax's minimising convention: of members i and i + P/2
+    (an antithetic pair) the lower fitness gets 0 and the other 1 (a tie: both 0.5)."""
+    import jax.numpy as jnp
+
+    half = fitness.shape[-1] // 2
+    a, b = fitness[:half], fitness[half:]
+    first = jnp.where(a < b, 0.0, jnp.where(a > b, 1.0, 0.5))
+    return jnp.concatenate([first, 1.0 - first])
 
 
 @dataclass(frozen=True)
@@ -42,10 +57,14 @@ class StrategySpec:
     sigma: float = 0.03  # initial standard deviation of the perturbations
     sigma_decay: float = 0.999  # per generation (Open-ES)
     learning_rate: float = 0.02  # Adam's, on the estimated gradient (Open-ES)
+    shaping: Literal["centered_rank", "pair_rank"] = "centered_rank"  # Open-ES's fitness shaping
 
     def __post_init__(self):
         if self.name not in STRATEGIES:
             raise ConfigError(f"strategy: expected one of {', '.join(STRATEGIES)}, got {self.name!r}")
+        if self.shaping not in SHAPINGS or (self.shaping == "pair_rank" and self.name != "open_es"):
+            raise ConfigError(f"shaping: {', '.join(SHAPINGS)} ('pair_rank' needs open_es's antithetic pairs), "
+                              f"got {self.shaping!r} with {self.name}")
         if self.population < 2 or (self.name == "open_es" and self.population % 2):
             raise ConfigError(f"population: expected an even number >= 2 (antithetic pairs), got {self.population}")
         if not (self.sigma > 0 and 0 < self.sigma_decay <= 1 and self.learning_rate > 0):
@@ -66,8 +85,11 @@ def make_strategy(spec: StrategySpec, x0):
 
     x0 = jnp.asarray(x0, jnp.float32)
     if spec.name == "open_es":
+        from evosax.core.fitness_shaping import centered_rank_fitness_shaping_fn
+
+        shaping = pair_rank_shaping if spec.shaping == "pair_rank" else centered_rank_fitness_shaping_fn
         es = Open_ES(spec.population, x0, use_antithetic_sampling=True, optimizer=optax.adam(spec.learning_rate),
-                     std_schedule=optax.exponential_decay(spec.sigma, 1, spec.sigma_decay))
+                     std_schedule=optax.exponential_decay(spec.sigma, 1, spec.sigma_decay), fitness_shaping_fn=shaping)
         return es, es.default_params
     if spec.name == "snes":
         es = SNES(spec.population, x0)

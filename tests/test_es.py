@@ -17,7 +17,9 @@ def quadratic(population, keys):
 
 
 @pytest.mark.parametrize("spec", [StrategySpec("open_es", 16, 0.05, 0.999, 0.05), StrategySpec("snes", 16, 0.3),
-                                  StrategySpec("sep_cma_es", 16, 0.3)], ids=lambda s: s.name)
+                                  StrategySpec("sep_cma_es", 16, 0.3),
+                                  StrategySpec("open_es", 16, 0.05, 0.999, 0.05, shaping="pair_rank")],
+                         ids=lambda s: f"{s.name}-{s.shaping}")
 def test_strategies_find_the_optimum_of_a_quadratic(spec):
     res = search(quadratic, np.zeros(4), spec, generations=150, seed=0, show_progress=False)
     assert np.abs(res.mean - TARGET).max() < 0.05
@@ -58,7 +60,20 @@ def test_resume_ends_where_an_uninterrupted_search_ends(tmp_path):
         assert int(z["generation"]) == 12
 
 
+def test_pair_rank_is_the_sign_within_each_antithetic_pair():
+    from mpo.es import pair_rank_shaping
+
+    f = jax.numpy.asarray([3.0, -1.0, 2.0, 5.0, 1.0, 2.0])  # pairs (0, 3), (1, 4), (2, 5); evosax minimises
+    np.testing.assert_array_equal(np.asarray(pair_rank_shaping(None, f, None, None)), [0, 0, 0.5, 1, 1, 0.5])
+    # a pair's contribution does not depend on its task's scale: scaling one pair changes nothing
+    g = f.at[jax.numpy.array([0, 3])].multiply(100.0)
+    np.testing.assert_array_equal(np.asarray(pair_rank_shaping(None, g, None, None)),
+                                  np.asarray(pair_rank_shaping(None, f, None, None)))
+
+
 def test_bad_specs():
+    with pytest.raises(ConfigError, match="pair_rank"):
+        StrategySpec("snes", 16, shaping="pair_rank")
     with pytest.raises(ConfigError, match="even number"):
         StrategySpec(population=7)
     with pytest.raises(ConfigError, match="expected one of"):
