@@ -42,8 +42,14 @@ def test_the_table2_grid_has_the_thesis_hyperparameters():
     seen = set()
     for path in CELLS:
         model_key, data_key, obj_key = path.stem.split("_")
-        seen.add((model_key, data_key, obj_key))
         r = load_recipe(path)
+        if obj_key.startswith("discovered-"):  # beside the grid: a discovered objective from its file
+            found = Path(r.objective.file)
+            assert found.parent == ROOT / "recipes" / "discover" / "found"  # a search's answer, shipped
+            assert r.stage_objective(0).to_dict() == mpo.load_objective(found).to_dict()
+            assert r.model.name_or_path == MODELS[model_key] and r.output_dir == f"runs/llm/{path.stem}"
+            continue
+        seen.add((model_key, data_key, obj_key))
         assert r.model.name_or_path == MODELS[model_key]
         assert [d.name for d in r.data.train] == [DATASETS[data_key]]
         assert r.data.train[0].columns.prompt is None  # both datasets carry the prompt inside the conversations

@@ -75,9 +75,10 @@ def pmd_scan(P, r, mu, gamma, etas, pi0, key, noise=0.0, *, potential, method: s
     """Tabular PMD for len(etas) iterations from pi0 (see the module doc), in the dtype of P.
 
     P (S, A, S), r (S, A), mu (S,), gamma scalar, etas (T,), pi0 (S, A), key a PRNG key, noise the
-    half-width of the uniform Q error (0: exact Q). ``potential`` is an ``OmegaPotential``
-    (hashable, static). Compose with ``jax.vmap`` to batch over MDPs, keys or step sizes."""
-    pot = potential
+    half-width of the uniform Q error (0: exact Q). ``potential`` is static, so hashable: an
+    ``OmegaPotential`` or a name (not a dict). Compose with ``jax.vmap`` to batch over MDPs, keys
+    or step sizes."""
+    pot = as_potential(potential)
     y0 = pot.phi_inv(pi0)
 
     def step(carry, eta):
