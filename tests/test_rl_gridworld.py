@@ -228,3 +228,17 @@ def test_jax_pmd_leaves_the_global_precision_alone(J, small):
     assert jax.config.jax_enable_x64 == before
     if not before:
         assert jnp.zeros(1).dtype == jnp.float32
+
+
+def test_pmd_scan_runs_in_float32_outside_x64(J, small):
+    import jax
+    import jax.numpy as jnp
+
+    etas = np.full(N_ITER, 0.5)
+    ref = J.run_pmd(small, "negentropy", etas)
+    f32 = lambda a: jnp.asarray(a, dtype=jnp.float32)  # noqa: E731
+    with jax.enable_x64(False):
+        run = J.pmd_scan(f32(small.P), f32(small.r), f32(small.mu), f32(small.gamma), f32(etas),
+                         f32(T.uniform_policy(small)), jax.random.key(0), potential="negentropy")
+        assert run.value.dtype == jnp.float32
+    np.testing.assert_allclose(np.asarray(run.value), ref.value, rtol=1e-4, atol=1e-4)
