@@ -83,9 +83,8 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
         folder.write_json("space.json", {"kind": space.kind, "start": space.base.to_dict(), "dim": space.dim,
                                          "start_description": space.describe(), "coefficients": list(space.names)})
     fitness = make_fitness(r, space, p.data, p.config, p.start, p.task, folder.path / "search" / "members")
-    t0 = time.time()
     result = _search(r, space, fitness, folder.path / "search")
-    search_s = time.time() - t0
+    search_s = sum(g["wall_s"] for g in result.generations)  # every session's, when resumed
     if not writer:
         return folder.path
 
@@ -145,12 +144,11 @@ def prepare(r: DiscoverRecipe, source: str | None = None):
 
 
 def _dataset_view(r: DiscoverRecipe):
-    """The bench recipe fields ``build_datasets`` reads, for the search's setting (and the comparison's)."""
+    """The bench recipe fields ``build_datasets`` reads, for the search's setting only (the comparison,
+    a bench run, builds or finds its other settings' pools when it starts)."""
     from types import SimpleNamespace
 
-    settings = [r.setting] + [s for s in ((r.comparison.settings or []) if r.comparison else [])
-                              if s.name != r.setting.name]
-    return SimpleNamespace(settings=settings, dataset=r.dataset, agents=r.agents, seed=r.seed, nthread=r.nthread)
+    return SimpleNamespace(settings=[r.setting], dataset=r.dataset, agents=r.agents, seed=r.seed, nthread=r.nthread)
 
 
 def _space(r: DiscoverRecipe, source, start_logps):
