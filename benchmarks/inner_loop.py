@@ -33,7 +33,9 @@ def run_tree(tree: Path, out: Path, settings: list[str], cache: Path) -> dict:
     args = [str(ROOT / "recipes" / "mujoco" / "quickstart.yaml"), f"settings={setting_yaml}", f"output_dir={out}",
             f"dataset.cache_dir={cache}", "evaluation.episodes=1", "evaluation.reference_agents=false"]
     env = {**os.environ, "PYTHONPATH": str(tree), "TQDM_DISABLE": "1"}
-    code = "import sys; from mpo.cli import main; sys.exit(main(['bench', *sys.argv[1:]]))"
+    # the runner itself, not the CLI: the installed entry points name this tree's command modules
+    code = ("import sys; from bench_mujoco.offline import pin_xla_cpu; pin_xla_cpu(); "
+            "from bench_mujoco.runner import run; run(sys.argv[1], sys.argv[2:])")
     t0 = time.time()
     p = subprocess.run([sys.executable, "-c", code, *args], cwd=tree, env=env, capture_output=True, text=True)
     if p.returncode:

@@ -1,0 +1,93 @@
+"""Learned omega-potentials for tabular PMD (mpo.rl.learned_maps): monotonicity, projection, the
+negentropy/l2 initialisations against pmd_jax.run_pmd, vmap over thetas, and an ES smoke run."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from mpo.es import StrategySpec, member_keys, search
+from mpo.rl import learned_maps as lm
+from mpo.rl.gridworld import random_config, tabular_model
+from mpo.rl.pmd_jax import run_pmd
+
+
+@pytest.fixture(scope="module")
+def grids():
+    return [tabular_model(random_config(s, shape=(4, 4), n_objects=1, n_walls=3)) for s in range(3)]
+
+
+def random_thetas(n, seed=0, scale=1.5):
+    rng = np.random.default_rng(seed)
+    return lm.theta0("negentropy") + scale * rng.standard_normal((n, lm.n_params()))
+
+
+def test_phi_is_increasing():
+    with jax.enable_x64(True):
+        z = jnp.linspace(-5.0, 5.0, 1001)
+        wide = jnp.linspace(-200.0, 200.0, 4001)
+        for theta in random_thetas(20):
+            th = jnp.asarray(theta)
+            assert np.all(np.diff(np.asarray(lm.phi(th, z))) > 0)
+            assert np.all(np.diff(np.asarray(lm.phi(th, wide))) >= 0)
+
+
+def test_init_is_the_named_map():
+    with jax.enable_x64(True):
+        z = jnp.linspace(-10.0, 3.0, 101)
+        np.testing.assert_allclose(lm.phi(jnp.asarray(lm.theta0("negentropy")), z), np.exp(z), rtol=1e-14)
+        np.testing.assert_allclose(lm.phi(jnp.asarray(lm.theta0("l2")), z), z, atol=1e-11)
+        lv = np.asarray(lm.levels(jnp.asarray(lm.theta0("negentropy")), 5))
+        # e^z > 0 everywhere: the floor is -Z_MAX (not the -708 where e^z underflows on CPU)
+        np.testing.assert_allclose(lv, [-lm.Z_MAX, np.log(0.2), 0.0], atol=1e-12)
+
+
+def test_projection_is_a_distribution():
+    rng = np.random.default_rng(1)
+    with jax.enable_x64(True):
+        x = jnp.asarray(3.0 * rng.standard_normal((16, 7, 5)))
+        pi, lam = jax.jit(jax.vmap(lm.project))(jnp.asarray(random_thetas(16, seed=2)), x)
+    assert np.all(np.asarray(pi) >= 0)
+    np.testing.assert_allclose(np.asarray(pi).sum(-1), 1.0, atol=1e-10)
+    assert lam.shape == (16, 7)
+
+
+@pytest.mark.parametrize("kind", ["negentropy", "l2"])
+def test_init_matches_run_pmd(grids, kind):
+    etas = np.full(24, 0.1)
+    ours = lm.run_learned(lm.theta0(kind), grids, etas)
+    for mdp, v in zip(grids, ours):
+        ref = run_pmd(mdp, kind, etas).value
+        # measured: 4e-15 (negentropy), 2e-14 (l2) on 5 x 5 grids, T = 64
+        np.testing.assert_allclose(v, ref, rtol=0, atol=1e-9)
+
+
+def test_vmap_over_thetas_equals_one_by_one(grids):
+    mdp = grids[0]
+    thetas = random_thetas(4, seed=3, scale=0.5)
+    etas = np.full(10, 0.1)
+    with jax.enable_x64(True):
+        args = [jnp.asarray(a, jnp.float64) for a in (mdp.P, mdp.r, mdp.mu, mdp.gamma, etas)]
+        batched = jax.vmap(lm.pmd_learned, in_axes=(0, None, None, None, None, None))(jnp.asarray(thetas), *args)
+        single = np.stack([lm.pmd_learned(jnp.asarray(t), *args) for t in thetas])
+    np.testing.assert_allclose(np.asarray(batched), single, rtol=1e-12, atol=1e-12)
+    assert np.all(np.isfinite(single))
+
+
+def test_antithetic_partners_share_the_mdp(grids):
+    spec = StrategySpec("open_es", 8, shaping="pair_rank")
+    fit = lm.fitness_fn(grids, np.full(6, 0.1))
+    pop = np.tile(random_thetas(4, seed=4, scale=0.3), (2, 1))  # partner i + 4 is member i
+    out = fit(pop, member_keys(jax.random.key(0), spec))
+    np.testing.assert_array_equal(out[:4], out[4:])
+
+
+def test_es_smoke_run(grids, tmp_path):
+    spec = StrategySpec("open_es", 8, sigma=0.1, learning_rate=0.05, shaping="pair_rank")
+    fit = lm.fitness_fn(grids, np.full(6, 0.1))
+    res = search(fit, lm.theta0("negentropy"), spec, generations=3, seed=0, folder=tmp_path, show_progress=False)
+    lines = (tmp_path / "generations.jsonl").read_text().splitlines()
+    assert len(lines) == 3 and all(json.loads(line)["non_finite"] == 0 for line in lines)
+    assert res.mean.shape == (lm.n_params(),)
