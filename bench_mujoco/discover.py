@@ -67,6 +67,11 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     r = resolved(recipe, source)
     folder = RunFolder(r.output_dir)
     writer = distributed.is_writer()  # with several processes, process 0 alone writes
+    if r.strategy.population % distributed.process_count():
+        from mpo.errors import ConfigError
+
+        raise ConfigError(f"{source}: strategy.population: {r.strategy.population} members do not split over "
+                          f"{distributed.process_count()} processes; choose a multiple of the process count")
     if folder.done or (writer and not folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed,
                                                     processes=distributed.process_count())):
         log.info("%s is complete already", folder.path)
