@@ -302,8 +302,9 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
     the failed ones in ``metrics["non_finite"]`` ({agent: where}), as a search needs.
 
     ``on_epoch(stage_index, epoch, params, keys, rows)`` is called after each epoch with the stacked
-    parameters and shuffling keys (numpy) and the stage's per-epoch metric rows so far: the state
-    another run can start from (``keys=``, ``params=``) to continue exactly as this one would."""
+    parameters and shuffling keys (device arrays; copy what you keep) and the stage's per-epoch metric
+    rows so far: the state another run can start from (``keys=``, ``params=``) to continue exactly as
+    this one would."""
     xla_cpu = pin_xla_cpu()  # before the first JAX computation of the process, if this is it
     import jax
     import jax.numpy as jnp
@@ -358,7 +359,7 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             rows.append({k: v.mean(1).tolist() for k, v in m.items()})
             done_epochs += 1
             if on_epoch is not None:
-                on_epoch(si, e, {k: np.asarray(v) for k, v in {**train, **fixed}.items()}, np.asarray(keys), list(rows))
+                on_epoch(si, e, {**train, **fixed}, keys, rows)
             if progress_fn is not None:
                 progress_fn(done_epochs)
         history.append({"stage": stage.name or obj.name, "objective": obj.to_dict(), "epochs": stage.epochs,

@@ -130,8 +130,8 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
 
     # 3. Every cell: train the agents together, evaluate them, write the cell's files.
     cells = [(s, i, spec) for s in settings for i, spec in enumerate(r.objectives)]
-    shared = SharedStages({(s.name, *stage_signature(obj, lr), ep) for s, i, _ in cells
-                           for obj, ep, lr in r.plan(i, s.name)[:1] if len(r.plan(i, s.name)) > 1})
+    shared = SharedStages({SharedStages.key(s.name, plan[0]) for s, i, _ in cells
+                           for plan in [r.plan(i, s.name)] if len(plan) > 1} - {None})
     bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
     results = []
     trained_agents = 0
@@ -154,15 +154,13 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         optimizer = offline.OptimizerSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
         ebar = tqdm(total=sum(st.epochs for st in stages), unit="epoch", leave=False, position=1,
                     desc=f"  {r.training.agents} agents")
-        first = (s.name, *stage_signature(stages[0].objective, stages[0].learning_rate or optimizer.learning_rate),
-                 stages[0].epochs)
-        start = shared.get(first) if len(stages) > 1 else None
+        start = shared.get(SharedStages.key(s.name, stages[0])) if len(stages) > 1 else None
         try:
             if start is None:
                 params, metrics = offline.train_agents(
                     data, stages, config, init, optimizer, seed=r.seed, progress_fn=lambda n: ebar.update(n - ebar.n),
                     where=f"{source or r.name}: cell {s.name} / {spec.label}",
-                    on_epoch=shared.recorder(s.name, stages[0], optimizer.learning_rate, spec.label))
+                    on_epoch=shared.recorder(s.name, stages[0], spec.label))
             else:  # the first stage was trained by an earlier cell: continue from its state
                 ebar.update(stages[0].epochs)
                 params, metrics = offline.train_agents(
@@ -209,15 +207,6 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     return run_dir
 
 
-def stage_signature(objective, learning_rate) -> tuple:
-    """What the state after some epochs of a first stage depends on, besides the setting (the data),
-    the start and the seed, which every cell of a run shares: the objective and its learning rate.
-    Objectives that read the training progress depend on the stage's length too, so they have none."""
-    if objective.needs_progress:
-        return (None, id(objective))  # never equal to another's
-    return (json.dumps(objective.to_dict(), sort_keys=True, default=str), float(learning_rate))
-
-
 class SharedStages:
     """First stages that several cells of a setting share (the 10 SFT epochs before DPO, IPO and SimPO,
     which are also the SFT cell's first 10 epochs): the first cell to train one keeps its agents'
@@ -225,21 +214,36 @@ class SharedStages:
     exactly as if they had trained the shared stage themselves (same start, seed and data)."""
 
     def __init__(self, wanted: set):
-        self.wanted = wanted  # {(setting, objective json, learning rate, epochs)}
+        self.wanted = wanted  # {key(...)} of the first stages later cells start from
         self.states: dict = {}
 
-    def get(self, key):
-        return self.states.get(key)
+    @staticmethod
+    def key(setting: str, stage) -> tuple | None:
+        """What the state after ``stage`` (an ``(objective, epochs, learning rate)`` plan entry or an
+        ``offline.Stage``) depends on besides the start, seed and data every cell of a run shares.
+        None for objectives that read the training progress: their path depends on the plan's length."""
+        objective, epochs, lr = (stage if isinstance(stage, tuple)
+                                 else (stage.objective, stage.epochs, stage.learning_rate))
+        if objective.needs_progress:
+            return None
+        return (setting, json.dumps(objective.to_dict(), sort_keys=True, default=str), float(lr), int(epochs))
 
-    def recorder(self, setting: str, stage, default_lr: float, cell: str):
-        sig = stage_signature(stage.objective, stage.learning_rate or default_lr)
+    def get(self, key):
+        return None if key is None else self.states.get(key)
+
+    def recorder(self, setting: str, stage, cell: str):
+        """``on_epoch`` for ``offline.train_agents``: keeps the state after each wanted epoch count of
+        ``stage`` (the cell's first)."""
 
         def on_epoch(stage_index, epoch, params, keys, rows):
-            key = (setting, *sig, epoch + 1)
-            if stage_index == 0 and key in self.wanted and key not in self.states:
+            if stage_index != 0 or stage.objective.needs_progress:
+                return
+            key = SharedStages.key(setting, (stage.objective, epoch + 1, stage.learning_rate))
+            if key in self.wanted and key not in self.states:
                 history = {"stage": f"0-{stage.objective.name}", "objective": stage.objective.to_dict(),
-                           "epochs": epoch + 1, "learning_rate": stage.learning_rate or default_lr, "per_epoch": rows}
-                self.states[key] = {"params": params, "keys": keys, "history": history, "cell": cell}
+                           "epochs": epoch + 1, "learning_rate": stage.learning_rate, "per_epoch": list(rows)}
+                self.states[key] = {"params": {k: np.asarray(v) for k, v in params.items()}, "keys": np.asarray(keys),
+                                    "history": history, "cell": cell}
 
         return on_epoch
 
