@@ -254,7 +254,7 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     with _quiet_root():
         leaderboard, annotations = ae.evaluate(
             model_outputs=pd.DataFrame(model), reference_outputs=pd.DataFrame(ref),
-            annotators_config=str(jd.config_path), name=generator, output_path=None, precomputed_leaderboard=None,
+            annotators_config=str(Path(jd.config_path).resolve()), name=generator, output_path=None, precomputed_leaderboard=None,
             is_return_instead_of_print=True, fn_metric=winrate_of_judged, sort_by="win_rate", is_cache_leaderboard=False,
             caching_path=str(cache), seed=seed, Annotator=_annotator_class(), **kwargs)
     df = pd.DataFrame(annotations)
@@ -296,6 +296,10 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     ann = df.reset_index(names="index")
     write_text_atomic(out / "annotations.json", ann.to_json(orient="records", indent=2, force_ascii=False) + "\n")
     failed_list = [str(s) for s in df.loc[failed, "instruction"].tolist()]
+    truth = {}
+    if jd.fn_true_reward is not None:  # a judge whose truth is computable scores both sides without its biases
+        truth = {"true_reward": json_safe(jd.fn_true_reward(model)),
+                 "reference_true_reward": json_safe(jd.fn_true_reward(ref))}
     summary = run_info(
         command="eval alpaca", complete=n_failed == 0 or allow_failed, generator=generator,
         **{k: json_safe(row.get(k)) for k in METRIC_KEYS},
@@ -304,7 +308,7 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
         judge=jd.describe(), judge_notes=jd.notes,
         model_outputs={"path": str(model_path), "sha256": sha256_file(model_path), "n": len(model)},
         reference=ref_info, reference_generator=ref[0]["generator"], length_control=lc_prov,
-        labels=dict(labels or {}), run_dir=run_dir, seed=seed,
+        labels=dict(labels or {}), run_dir=run_dir, seed=seed, **truth,
         files={"leaderboard": str(out / "leaderboard.csv"), "annotations": str(out / "annotations.json"),
                "cache": str(cache)},
         conventions="preference 1 = reference better, 2 = model better, 1.5 = draw; win_rate = 100 * "
@@ -333,4 +337,9 @@ def format_summary(s: dict) -> str:
         lines.append(f"  length-controlled  not reported: {s['length_controlled_reason']}")
     if s.get("n_failed"):
         lines.append(f"  failed judgements  {s['n_failed']} (not in n)")
+    if s.get("true_reward"):
+        t, ref = s["true_reward"], s.get("reference_true_reward") or {}
+        se = f" ± {t['standard_error']:.3f}" if t.get("standard_error") is not None else ""
+        lines.append(f"  true reward        {t['mean']:.3f}{se}"
+                     + (f"  (reference {ref['mean']:.3f})" if ref.get("mean") is not None else ""))
     return "\n".join(lines)

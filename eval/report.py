@@ -2,7 +2,10 @@
 
 Rows are objectives, columns (base model, dataset) pairs; a cell is ``WR±SE (LC±SE)``; the best win
 rate and, separately, the best length-controlled win rate of each column are in bold (Markdown) or
-starred (CSV). A missing length-controlled value shows as ``n/a`` with the reason in a note.
+starred (CSV). A missing length-controlled value shows as ``n/a`` with the reason in a note. When the
+judge computes a true reward (``fn_true_reward``, e.g. the LLM bench's ``synthetic_task``), each column
+gets a true-reward column beside it. Several runs of one cell that differ in their training seed
+(run.json) are averaged, with standard errors over seeds (``aggregate``).
 
 A run's labels come, first to last, from ``--label RUN:key=value`` (key: objective, model, dataset),
 from the labels stored by ``mpo eval alpaca --label``, and from the training run's ``run.json`` (what
@@ -226,6 +229,41 @@ def _fmt(v, e, digits):
     return f"{v:.{digits}f}±{e:.{digits}f}" if e is not None else f"{v:.{digits}f}"
 
 
+def run_seed(e: Entry) -> int | None:
+    """The training seed of an entry's run (its run.json), None when unknown."""
+    run = e.summary.get("run_dir")
+    if not run or not (Path(run) / "run.json").is_file():
+        return None
+    seed = _read_json(Path(run) / "run.json").get("seed")
+    return seed if isinstance(seed, int) else None
+
+
+def aggregate(entries: Sequence[Entry]) -> dict:
+    """One cell's figures. One run: its win rate with AlpacaEval's standard error (over instructions).
+    Several runs of one cell (different training seeds): the mean over seeds with the standard error
+    over seeds (``mpo.run_folder.mean_se``), for the win rate, the length-controlled win rate (when every
+    run has one) and the true reward (when the judge computes one)."""
+    from mpo.run_folder import mean_se
+
+    ss = [e.summary for e in entries]
+    truth = [(s.get("true_reward") or {}).get("mean") for s in ss]
+    if len(ss) == 1:
+        s = ss[0]
+        t = s.get("true_reward") or {}
+        return {"win_rate": s["win_rate"], "standard_error": s.get("standard_error"),
+                "lc": s.get("length_controlled_winrate"), "lc_se": s.get("lc_standard_error"),
+                "lc_reason": s.get("length_controlled_reason"), "true_reward": t.get("mean"),
+                "true_reward_se": t.get("standard_error"), "n_seeds": 1}
+    wr, wr_se = mean_se([s["win_rate"] for s in ss])
+    lcs = [s.get("length_controlled_winrate") for s in ss]
+    lc, lc_se = mean_se(lcs) if all(v is not None for v in lcs) else (None, None)
+    tr, tr_se = mean_se(truth) if all(v is not None for v in truth) else (None, None)
+    reason = next((s.get("length_controlled_reason") for s in ss if s.get("length_controlled_reason")), None)
+    return {"win_rate": wr, "standard_error": wr_se, "lc": lc, "lc_se": lc_se,
+            "lc_reason": None if lc is not None else (reason or "not every seed has one"),
+            "true_reward": tr, "true_reward_se": tr_se, "n_seeds": len(ss)}
+
+
 def build_table(entries: Sequence[Entry], digits: int = 1, allow_mixed: bool = False) -> dict:
     if not entries:
         raise InputError("no runs given")
@@ -239,71 +277,96 @@ def build_table(entries: Sequence[Entry], digits: int = 1, allow_mixed: bool = F
         raise InputError("the runs were compared with different reference outputs (" + "; ".join(
             f"{e.arg}: {(e.summary.get('reference') or {}).get('path')}" for e in entries) + "); use one reference, "
             "or --allow-mixed to tabulate anyway")
-    columns, rows, cells = [], [], {}
+    columns, rows, groups = [], [], {}
     for e in entries:
         col = (e.labels["model"], e.labels["dataset"])
         if col not in columns:
             columns.append(col)
         if e.labels["objective"] not in rows:
             rows.append(e.labels["objective"])
-        key = (e.labels["objective"], col)
-        if key in cells:
-            raise InputError(f"{cells[key].arg} and {e.arg} both are {e.labels['objective']} on {col[0]}, {col[1]}; "
-                             f"give one of them another label (--label RUN:objective=...)")
-        cells[key] = e
+        groups.setdefault((e.labels["objective"], col), []).append(e)
+    for key, group in groups.items():  # several runs of a cell are seeds of it, or a labelling mistake
+        seeds = [run_seed(e) for e in group]
+        if len(group) > 1 and (None in seeds or len(set(seeds)) < len(seeds)):
+            raise InputError(f"{group[0].arg} and {group[1].arg} both are {key[0]} on {key[1][0]}, {key[1][1]} and "
+                             f"are not runs with different training seeds; give one of them another label "
+                             f"(--label RUN:objective=...)")
+    figures = {key: aggregate(group) for key, group in groups.items()}
     best_wr, best_lc = {}, {}
     for col in columns:
-        wr = [cells[(r, col)].summary["win_rate"] for r in rows if (r, col) in cells]
-        lc = [cells[(r, col)].summary.get("length_controlled_winrate") for r in rows if (r, col) in cells]
-        best_wr[col] = max(wr)
-        lcs = [v for v in lc if v is not None]
+        fs = [figures[(r, col)] for r in rows if (r, col) in figures]
+        best_wr[col] = max(f["win_rate"] for f in fs)
+        lcs = [f["lc"] for f in fs if f["lc"] is not None]
         best_lc[col] = max(lcs) if lcs else None
     notes, note_of = [], {}
     table = []
     for r in rows:
         line = []
         for col in columns:
-            e = cells.get((r, col))
-            if e is None:
+            f = figures.get((r, col))
+            if f is None:
                 line.append(None)
                 continue
-            s = e.summary
-            wr_text = _fmt(s["win_rate"], s.get("standard_error"), digits)
-            lc_text = _fmt(s.get("length_controlled_winrate"), s.get("lc_standard_error"), digits)
+            lc_text = _fmt(f["lc"], f["lc_se"], digits)
             mark = None
             if lc_text is None:
-                reason = s.get("length_controlled_reason") or "not computed"
+                reason = f["lc_reason"] or "not computed"
                 if reason not in note_of:
                     notes.append(reason)
                     note_of[reason] = len(notes)
                 mark = note_of[reason]
-            line.append({"wr": wr_text, "lc": lc_text, "note": mark,
-                         "best_wr": s["win_rate"] == best_wr[col],
-                         "best_lc": lc_text is not None and s.get("length_controlled_winrate") == best_lc[col],
-                         "entry": e})
+            line.append({"wr": _fmt(f["win_rate"], f["standard_error"], digits), "win_rate": f["win_rate"],
+                         "lc": lc_text, "note": mark,
+                         "best_wr": f["win_rate"] == best_wr[col],
+                         "best_lc": lc_text is not None and f["lc"] == best_lc[col],
+                         "true_reward": f["true_reward"], "true_reward_se": f["true_reward_se"],
+                         "n_seeds": f["n_seeds"], "entry": groups[(r, col)][0], "entries": groups[(r, col)]})
         table.append(line)
+    refs_truth = {(e.summary.get("reference_true_reward") or {}).get("mean") for e in entries}
     return {"rows": rows, "columns": columns, "cells": table, "notes": notes, "entries": list(entries),
-            "judges": sorted(judges, key=str), "digits": digits}
+            "judges": sorted(judges, key=str), "digits": digits,
+            "has_true_reward": any(c is not None and c["true_reward"] is not None for line in table for c in line),
+            "reference_true_reward": refs_truth.pop() if len(refs_truth) == 1 else None,
+            "seeds": sorted({c["n_seeds"] for line in table for c in line if c is not None})}
+
+
+def _truth_text(c, digits: int) -> str:
+    if c is None or c["true_reward"] is None:
+        return "-"
+    return _fmt(c["true_reward"], c["true_reward_se"], digits + 2)
 
 
 def to_markdown(t: dict, title: str | None = None) -> str:
-    head = ["objective"] + [f"{m}, {d}" for m, d in t["columns"]]
+    truth = t.get("has_true_reward")
+    head = ["objective"]
+    for m, d in t["columns"]:
+        head += [f"{m}, {d}"] + ([f"{d}: true reward"] if truth else [])
     lines = []
     if title:
         lines += [f"**{title}**", ""]
-    lines += ["| " + " | ".join(head) + " |", "|" + "---|" + "---:|" * len(t["columns"])]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" + "---:|" * (len(head) - 1)]
     for r, line in zip(t["rows"], t["cells"]):
         out = [r]
         for c in line:
             if c is None:
-                out.append("-")
+                out += ["-"] + (["-"] if truth else [])
                 continue
             wr = f"**{c['wr']}**" if c["best_wr"] else c["wr"]
             lc = (f"**{c['lc']}**" if c["best_lc"] else c["lc"]) if c["lc"] is not None else f"n/a[^{c['note']}]"
             out.append(f"{wr} ({lc})")
+            if truth:
+                out.append(_truth_text(c, t["digits"]))
         lines.append("| " + " | ".join(out) + " |")
-    lines += ["", "Win rate ± standard error against the reference outputs (length-controlled win rate ± standard "
-              "error in parentheses); best of each column in bold."]
+    seeds = t.get("seeds") or [1]
+    over = ("standard error over instructions (AlpacaEval's)" if seeds == [1] else
+            f"mean over {', '.join(map(str, seeds))} training seeds ± standard error over seeds")
+    lines += ["", f"Win rate against the reference outputs, {over} (length-controlled win rate in parentheses); "
+                  "best of each column in bold."]
+    if truth:
+        ref = t.get("reference_true_reward")
+        lines.append("True reward: the judge's own unbiased score of each model's outputs (mean ± standard error"
+                     + (" over seeds" if seeds != [1] else " over instructions") + ")"
+                     + (f"; the reference outputs score {ref:.{t['digits'] + 2}f}." if ref is not None else "."))
     jn = "; ".join(f"{n}" + (f" ({m})" if m else "") for n, m in t["judges"])
     ns = sorted({e.summary.get("n_total") for e in t["entries"]}, key=str)
     lines.append(f"Judge: {jn}. Comparisons per run: {', '.join(str(n) for n in ns)}.")
@@ -315,41 +378,52 @@ def to_markdown(t: dict, title: str | None = None) -> str:
 def to_csv_wide(t: dict) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
-    w.writerow(["objective"] + [f"{m}, {d}" for m, d in t["columns"]])
+    truth = t.get("has_true_reward")
+    head = ["objective"]
+    for m, d in t["columns"]:
+        head += [f"{m}, {d}"] + ([f"{d}: true reward"] if truth else [])
+    w.writerow(head)
     for r, line in zip(t["rows"], t["cells"]):
         out = [r]
         for c in line:
             if c is None:
-                out.append("")
+                out += [""] + ([""] if truth else [])
                 continue
             wr = c["wr"] + ("*" if c["best_wr"] else "")
             lc = (c["lc"] + ("*" if c["best_lc"] else "")) if c["lc"] is not None else "n/a"
             out.append(f"{wr} ({lc})")
+            if truth:
+                out.append(_truth_text(c, t["digits"]))
         w.writerow(out)
     return buf.getvalue()
 
 
 def to_csv_long(t: dict) -> str:
+    """One line per run (every seed of a cell), with the cell's best marks."""
     buf = io.StringIO()
-    cols = ["objective", "model", "dataset", "win_rate", "standard_error", "length_controlled_winrate",
-            "lc_standard_error", "length_controlled_reason", "n_total", "n_draws", "best_win_rate", "best_lc",
-            "judge", "judge_model", "generator", "summary"]
+    cols = ["objective", "model", "dataset", "seed", "win_rate", "standard_error", "length_controlled_winrate",
+            "lc_standard_error", "length_controlled_reason", "true_reward", "true_reward_se", "n_total", "n_draws",
+            "best_win_rate", "best_lc", "judge", "judge_model", "generator", "summary"]
     w = csv.DictWriter(buf, fieldnames=cols)
     w.writeheader()
     for line in t["cells"]:
         for c in line:
             if c is None:
                 continue
-            e = c["entry"]
-            s = e.summary
-            w.writerow({"objective": e.labels["objective"], "model": e.labels["model"], "dataset": e.labels["dataset"],
-                        "win_rate": s["win_rate"], "standard_error": s.get("standard_error"),
-                        "length_controlled_winrate": s.get("length_controlled_winrate"),
-                        "lc_standard_error": s.get("lc_standard_error"),
-                        "length_controlled_reason": s.get("length_controlled_reason") or "",
-                        "n_total": s.get("n_total"), "n_draws": s.get("n_draws"), "best_win_rate": c["best_wr"],
-                        "best_lc": c["best_lc"], "judge": s["judge"].get("name"), "judge_model": s["judge"].get("model"),
-                        "generator": s.get("generator"), "summary": str(e.summary_path)})
+            for e in c["entries"]:
+                s = e.summary
+                truth = s.get("true_reward") or {}
+                w.writerow({"objective": e.labels["objective"], "model": e.labels["model"],
+                            "dataset": e.labels["dataset"], "seed": run_seed(e), "win_rate": s["win_rate"],
+                            "standard_error": s.get("standard_error"),
+                            "length_controlled_winrate": s.get("length_controlled_winrate"),
+                            "lc_standard_error": s.get("lc_standard_error"),
+                            "length_controlled_reason": s.get("length_controlled_reason") or "",
+                            "true_reward": truth.get("mean"), "true_reward_se": truth.get("standard_error"),
+                            "n_total": s.get("n_total"), "n_draws": s.get("n_draws"), "best_win_rate": c["best_wr"],
+                            "best_lc": c["best_lc"], "judge": s["judge"].get("name"),
+                            "judge_model": s["judge"].get("model"), "generator": s.get("generator"),
+                            "summary": str(e.summary_path)})
     return buf.getvalue()
 
 

@@ -163,8 +163,9 @@ def dpo_config(r: LLMRecipe, i: int, stage_dir: Path, has_eval: bool):
 
 
 def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), source: str | None = None,
-          callbacks: list = ()) -> Path:
-    """Run every stage of ``recipe`` (a validated recipe or a recipe file); returns the run folder."""
+          callbacks: list = (), quiet: bool = False) -> Path:
+    """Run every stage of ``recipe`` (a validated recipe or a recipe file); returns the run folder.
+    ``quiet``: no per-run progress bar or printed logs (metrics.jsonl has them), for callers that run many."""
     if not isinstance(recipe, LLMRecipe):
         source = source or str(recipe)
         recipe = load_recipe(recipe, overrides)
@@ -266,6 +267,11 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=train_ds, eval_dataset=eval_ds,
                              processing_class=tokenizer, peft_config=peft_config,
                              callbacks=[mlog.callback, *callbacks], objective=obj)
+        if quiet:
+            from transformers.trainer_callback import PrinterCallback, ProgressCallback
+
+            trainer.remove_callback(PrinterCallback)
+            trainer.remove_callback(ProgressCallback)
         try:
             trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
         except NonFiniteError as e:

@@ -10,10 +10,13 @@ holding ``prompt_template``, ``fn_completions``, ``completions_kwargs``, ``fn_co
   ``alpaca_eval_gpt4_turbo_fn``, ``weighted_alpaca_eval_gpt-4o-mini-2024-07-18``, ...: the OpenAI judges);
 - a path to a ``configs.yaml`` (or a folder holding one).
 
-Two extensions over AlpacaEval's format, resolved here before AlpacaEval sees the config:
+Three extensions over AlpacaEval's format, resolved here before AlpacaEval sees the config:
 
 - ``fn_completions: "package.module:function"`` names a Python function (AlpacaEval only knows its own
   decoders by name); it is imported and handed to ``alpaca_eval.evaluate(fn_completions=...)``.
+- ``fn_true_reward: "package.module:function"`` (a judge whose truth is computable, such as
+  ``synthetic_task``) scores a list of ``{instruction, output}`` rows and returns ``{mean,
+  standard_error, n, ...}``; ``mpo eval alpaca`` stores it in the summary as ``true_reward``.
 - ``prompt_template`` must name a file that exists: relative paths are looked up beside the config,
   in ``eval/judges/`` and in alpaca_eval's ``evaluators_configs/``. (AlpacaEval itself silently uses a
   path it cannot find as the prompt text.)
@@ -79,6 +82,8 @@ class Judge:
     notes: list[str] = field(default_factory=list)
     prompt: str = ""
     prompt_name: str = "prompt.txt"
+    fn_true_reward: Callable | None = None   # scores outputs without the judge (fn_true_reward key)
+    fn_true_reward_name: str | None = None
 
     def write(self, out_dir) -> Path:
         """Write the config (prompt copied beside it) to ``out_dir/judge/<name>/`` for AlpacaEval to load."""
@@ -100,7 +105,7 @@ class Judge:
         return {"name": self.name, "origin": self.origin, "source": self.source, "config": str(self.config_path),
                 "fn_completions": self.fn_completions_name, "model": ck.get("model_name"),
                 "parser": self.config.get("fn_completion_parser"), "weighted": self.weighted,
-                "prompt_sha256": self.prompt_sha256, "digest": self.digest,
+                "prompt_sha256": self.prompt_sha256, "digest": self.digest, "true_reward": self.fn_true_reward_name,
                 "completions_kwargs": _redact(ck)}
 
 
@@ -145,10 +150,10 @@ def import_function(name: str, where: str) -> Callable:
     try:
         fn = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError) as e:
-        raise ConfigError(f"{where}: fn_completions {name!r} cannot be imported ({e}); write it as "
+        raise ConfigError(f"{where}: {name!r} cannot be imported ({e}); write it as "
                           f"'package.module:function' with the module importable") from None
     if not callable(fn):
-        raise ConfigError(f"{where}: fn_completions {name!r} is not callable")
+        raise ConfigError(f"{where}: {name!r} is not callable")
     return fn
 
 
@@ -188,6 +193,8 @@ def load_judge(judge: str, model: str | None = None, base_url: str | None = None
         cfg.setdefault("completions_kwargs", {}).setdefault("client_kwargs", {})["base_url"] = base_url
     if overrides:
         cfg = apply_overrides(cfg, list(overrides), source="--judge-set")
+    true_name = cfg.pop("fn_true_reward", None)
+    fn_true = import_function(str(true_name), f"{where}.fn_true_reward") if true_name is not None else None
     for k in cfg:
         if k not in ANNOTATOR_KEYS:
             raise ConfigError(f"{where}.{k}: not an AlpacaEval annotator key.{nearest(k, ANNOTATOR_KEYS)}")
@@ -209,12 +216,12 @@ def load_judge(judge: str, model: str | None = None, base_url: str | None = None
     if fn is not None:
         fn_name = f"{getattr(fn, '__module__', '?')}:{getattr(fn, '__qualname__', repr(fn))}"
     elif isinstance(fn_name, str) and ":" in fn_name:
-        fn = import_function(fn_name, where)
+        fn = import_function(fn_name, f"{where}.fn_completions")
     if fn is not None:
         _check_kwargs(fn, cfg.get("completions_kwargs", {}) or {}, where)
         cfg.pop("fn_completions", None)   # handed to evaluate() as a callable instead
 
-    digest = sha256_text(json.dumps({"config": {**cfg, "prompt_template": None}, "fn": fn_name,
+    digest = sha256_text(json.dumps({"config": {**cfg, "prompt_template": None}, "fn": fn_name, "true": true_name,
                                      "prompt": sha256_text(prompt)}, sort_keys=True, default=str))
     parser = cfg.get("fn_completion_parser")
     weighted = parser == "logprob_parser" and not (cfg.get("completion_parser_kwargs") or {}).get("is_binarize", True)
@@ -223,4 +230,5 @@ def load_judge(judge: str, model: str | None = None, base_url: str | None = None
         notes.append("queries an OpenAI-compatible API: needs OPENAI_API_KEY (or OPENAI_CLIENT_CONFIG_PATH) and network")
     return Judge(name=name, origin=origin, source=str(path), config=cfg, config_path=None, fn_completions=fn,
                  fn_completions_name=str(fn_name), prompt_sha256=sha256_text(prompt), digest=digest,
-                 weighted=weighted, notes=notes, prompt=prompt, prompt_name=prompt_path.name)
+                 weighted=weighted, notes=notes, prompt=prompt, prompt_name=prompt_path.name, fn_true_reward=fn_true,
+                 fn_true_reward_name=None if true_name is None else str(true_name))

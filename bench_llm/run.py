@@ -1,0 +1,248 @@
+"""``mpo bench-llm RECIPE``: the LLM bench's whole chain, readable top to bottom.
+
+    build (cached)  -> settings' data -> held-out instructions -> start and good generator judged
+    -> for each (objective, setting, seed): mpo train -> mpo eval generate -> mpo eval alpaca
+    -> mpo eval report (Table 2's layout, true reward beside the win rate) and a plot
+
+Each cell is an ordinary ``mpo train`` run folder (its recipe, run.json, metrics, adapter) with an
+``eval/`` folder written by ``eval.generate`` and ``eval.alpaca``, exactly what the commands of the
+same names write: rerun or inspect any cell with them. The reference outputs every win rate is
+measured against are the start model's (greedy), so 50% is "no better than where training began".
+
+Run folder (``output_dir``)::
+
+    resolved_recipe.yaml, run.json        the recipe as run; versions, seed, cache folder
+    data/<setting>/train.jsonl            the preference rows of each setting (+ data.json: counts)
+    instructions.json                     the held-out evaluation instructions
+    reference/                            start model's outputs (the reference), judged against itself
+    good_generator/                       the good generator's outputs, judged against the reference
+    cells/<row>/<setting>/seed-<k>/       one mpo train run folder per cell, with eval/
+    table.md, table.csv, runs.csv, report.json   mpo eval report over the cells
+    true_reward.png                       true reward per row and setting (mean ± SE over seeds)
+    timings.json                          wall time of each stage; DONE when everything finished
+
+A killed run resumes where it stopped: finished cells are skipped (``mpo train`` returns at once for a
+finished run folder, generation and judging reuse their outputs and annotation cache).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import re
+import time
+from pathlib import Path
+
+from mpo.provenance import run_info
+from mpo.recipe import dump_yaml
+from mpo.run_folder import RunFolder, is_done, write_json_atomic
+
+from .build import build, distinct_instructions, setting_rows, write_jsonl
+from .recipe import LLMBenchRecipe, load_recipe, resolved
+
+log = logging.getLogger("bench_llm")
+
+__all__ = ["run", "load_recipe"]
+
+
+def _slug(label: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-").lower() or "row"
+
+
+def _quiet_libraries() -> None:
+    import datasets
+    import transformers
+
+    datasets.disable_progress_bars()
+    transformers.logging.set_verbosity_error()
+
+
+def generate(model_or_run: Path, instructions: list[str], out: Path, r: LLMBenchRecipe, name: str) -> Path:
+    """Greedy outputs for the held-out instructions (``eval.generate``); ``model_or_run`` is a model folder
+    or an ``mpo train`` run folder."""
+    from eval.generate import GenerationSettings, ModelSpec, generate_outputs, spec_from_run
+
+    spec = (spec_from_run(model_or_run) if (model_or_run / "run.json").is_file()
+            else ModelSpec(name_or_path=str(model_or_run), dtype="float32"))
+    settings = GenerationSettings(max_new_tokens=r.evaluation.max_new_tokens, batch_size=r.evaluation.batch_size)
+    generate_outputs(spec, [{"instruction": i, "dataset": "bench_llm"} for i in instructions], out, settings, name=name,
+                     dataset="bench_llm", instructions_info={"source": "bench_llm", "n": len(instructions)},
+                     device="cpu")
+    return out / "model_outputs.json"
+
+
+def judge(outputs: Path, reference: Path, r: LLMBenchRecipe, labels: dict, run_dir: Path | None, name: str) -> dict:
+    """``mpo eval alpaca`` with the task's judge, its bias and temperature those of the recipe."""
+    from eval.alpaca import judge_outputs
+
+    return judge_outputs(outputs, reference=str(reference), judge=r.evaluation.judge, name=name,
+                         judge_overrides=[f"completions_kwargs.length_bias={r.task.length_bias}",
+                                          f"completions_kwargs.temperature={r.task.judge_temperature}"],
+                         length_controlled="off", labels=labels, run_dir=str(run_dir) if run_dir else None)
+
+
+def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
+    from tqdm.auto import tqdm
+
+    from eval.report import write_report
+
+    r = resolved(recipe, source)
+    folder = RunFolder(r.output_dir)
+    if not folder.start(dump_yaml(r), command="bench-llm", name=r.name, seed=r.seed):
+        log.info("%s is complete already", folder.path)
+        return folder.path
+    _quiet_libraries()
+    timings: dict = {}
+
+    t0 = time.perf_counter()
+    built = build(r)
+    timings["build"] = time.perf_counter() - t0  # ~0 when cached; what building took is timings["built"]
+    timings["built"] = json.loads((built.folder / "manifest.json").read_text()).get("seconds")
+    folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="running",
+                                           cache=str(built.folder)))
+
+    data_paths = {}
+    for s in r.settings:
+        rows, info = setting_rows(built, s, r.data_seed)
+        data_paths[s.name] = write_jsonl(folder.path / "data" / s.name / "train.jsonl", rows)
+        write_json_atomic(folder.path / "data" / s.name / "data.json", {"setting": s.name, "kind": s.kind,
+                                                                        "flip": s.flip, **info})
+    held_out = distinct_instructions(r.evaluation.instructions, r.data_seed + 30, tuple(r.task.kinds),
+                                     frozenset(built.prompts), "evaluation.instructions")
+    folder.write_json("instructions.json", {"instructions": held_out})
+
+    t0 = time.perf_counter()
+    reference = generate(built.start_model, held_out, folder.path / "reference", r, "start")
+    good = generate(built.good_model, held_out, folder.path / "good_generator", r, "good-generator")
+    judge(good, reference, r, {"objective": "good generator", "model": "bench-llm", "dataset": "-"}, None,
+          "good-generator")
+    timings["reference_outputs"] = time.perf_counter() - t0
+
+    cells = [(row, s, k) for row in r.objectives for s in r.settings for k in range(r.seeds)]
+    cell_dirs, per_cell, failed = [], [], []
+    bar = tqdm(cells, desc="bench-llm cells", unit="cell", dynamic_ncols=True)
+    for row, s, k in bar:
+        bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
+        cell = folder.path / "cells" / _slug(row.label) / s.name / f"seed-{k}"
+        t = {"cell": str(cell.relative_to(folder.path))}
+        timing_file = cell / "timing.json"
+        if timing_file.is_file() and is_done(cell):  # finished by an earlier, interrupted run of the grid
+            t = json.loads(timing_file.read_text())
+        t0 = time.perf_counter()
+        failure = train_cell(row, cell, built.start_model, data_paths[s.name], f"{_slug(row.label)}-{s.name}-seed-{k}",
+                             r.seed + k)
+        t.setdefault("train", time.perf_counter() - t0)
+        if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
+            failed.append({"cell": t["cell"], "objective": row.label, "setting": s.name, "seed": k, **failure})
+            continue
+        t0 = time.perf_counter()
+        outputs = generate(cell, held_out, cell / "eval", r, f"{_slug(row.label)}-{s.name}-seed-{k}")
+        t.setdefault("generate", time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        judge(outputs, reference, r, {"objective": row.label, "model": "bench-llm", "dataset": s.name}, cell,
+              outputs.parent.name)
+        t.setdefault("judge", time.perf_counter() - t0)
+        write_json_atomic(timing_file, t)  # the times of the run that did the work, kept on resume
+        per_cell.append(t)
+        cell_dirs.append(str(cell))
+    bar.close()
+    timings["cells"] = per_cell
+    for stage in ("train", "generate", "judge"):
+        timings[f"{stage}_total"] = sum(c.get(stage, 0.0) for c in per_cell)
+    if not cell_dirs:
+        from mpo.errors import NonFiniteError
+
+        raise NonFiniteError(f"every cell of {folder.path} diverged (first: {failed[0]['reason']})")
+
+    report = write_report(cell_dirs, folder.path, title=f"LLM bench {r.name}: win rate against the start model "
+                                                        f"({r.evaluation.judge} judge) and true reward")
+    agreement = ranking_agreement(report["table"])
+    text = report["markdown"] + "\nDoes the judged win rate rank the rows as the true reward does? Kendall's tau " \
+                                "over the rows of each column: " + ", ".join(
+        f"{k} " + (f"{v['tau']:.2f}" if v["tau"] is not None else "undefined (ties)") for k, v in agreement.items()) + ".\n"
+    if failed:
+        text += "\nDiverged runs (not in the table):\n" + "\n".join(
+            f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
+    folder.write_text("table.md", text)
+    folder.write_json("agreement.json", agreement)
+    plot_true_reward(report["table"], folder.path / "true_reward.png")
+    folder.write_json("timings.json", timings)
+    folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="done",
+                                           cache=str(built.folder), failed_cells=failed,
+                                           timings={k: v for k, v in timings.items() if k != "cells"}))
+    folder.finish(cells=len(cells))
+    return folder.path
+
+
+def ranking_agreement(table: dict) -> dict:
+    """Per column (setting): Kendall's tau between the rows' mean win rates and mean true rewards."""
+    from scipy.stats import kendalltau
+
+    out = {}
+    for j, (_, setting) in enumerate(table["columns"]):
+        cells = [line[j] for line in table["cells"] if line[j] is not None and line[j]["true_reward"] is not None]
+        if len(cells) < 2:
+            continue
+        wr = [c["win_rate"] for c in cells]
+        tau, p = kendalltau(wr, [c["true_reward"] for c in cells])
+        finite = math.isfinite(tau)  # undefined when one of the two is the same in every row
+        out[setting] = {"tau": float(tau) if finite else None, "p_value": float(p) if finite else None,
+                        "rows": len(cells)}
+    return out
+
+
+def train_cell(row, cell: Path, start_model: Path, data: Path, name: str, seed: int) -> dict | None:
+    """``mpo train`` of one cell; None when it finished, else where and why it stopped on a non-finite value
+    (the cell's FAILED marker; a rerun of the grid reads it instead of training again)."""
+    from llm.runner import FAILED, train
+    from mpo.errors import NonFiniteError
+
+    marker = cell / FAILED
+    if not marker.exists():
+        try:
+            train(row.recipe, [*row.overrides, f"model.name_or_path={start_model}", f"data.train.0.name={data}",
+                               f"output_dir={cell}", f"name={name}", f"seed={seed}"], quiet=True)
+            return None
+        except NonFiniteError:
+            pass
+    doc = json.loads(marker.read_text())
+    return {"reason": doc.get("reason", ""), "stage": doc.get("stage"), "step": doc.get("step")}
+
+
+def plot_true_reward(table: dict, path: Path) -> Path | None:
+    """Bars: the true reward of each row in each setting, mean ± SE over seeds."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    rows, cols = table["rows"], table["columns"]
+    fig, ax = plt.subplots(figsize=(max(6, 0.9 * len(rows) * len(cols) / 2), 3.6))
+    width = 0.8 / max(len(cols), 1)
+    for j, col in enumerate(cols):
+        xs, ys, es = [], [], []
+        for i, (row, line) in enumerate(zip(rows, table["cells"])):
+            c = line[j]
+            if c is None or c.get("true_reward") is None:
+                continue
+            xs.append(i + (j - (len(cols) - 1) / 2) * width)
+            ys.append(c["true_reward"])
+            es.append(c.get("true_reward_se") or 0.0)
+        ax.bar(xs, ys, width, yerr=es, capsize=2, label=col[1])
+    ref = table.get("reference_true_reward")
+    if ref is not None:
+        ax.axhline(ref, color="k", lw=1, ls="--", label="start model")
+    ax.set_xticks(range(len(rows)))
+    ax.set_xticklabels(rows, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("true reward (correctness)")
+    ax.legend(fontsize=8, ncol=len(cols) + 1)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
