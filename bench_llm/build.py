@@ -151,6 +151,8 @@ def build(r: LLMBenchRecipe) -> Built:
     demo = task.instructions(r.generators.rows, seed, kinds, distinct=False)  # demonstrations may repeat
     for name, spec, offset in (("good", r.generators.good, 1), ("bad", r.generators.bad, 2)):
         data = write_jsonl(folder / "generators" / f"{name}.jsonl", demonstration_rows(demo, spec, seed + offset))
+        log.info("building %s: training the %s generator from scratch (mpo train, %d demonstrations)", folder.name,
+                 name, len(demo))
         train_generator(r, name, base, data, folder / "generators" / name)
         clock[f"generator_{name}"] = time.perf_counter()
 

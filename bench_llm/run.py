@@ -115,8 +115,8 @@ def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
     t0 = time.perf_counter()
     reference = generate(built.start_model, held_out, folder.path / "reference", r, "start")
     good = generate(built.good_model, held_out, folder.path / "good_generator", r, "good-generator")
-    judge(good, reference, r, {"objective": "good generator", "model": "bench-llm", "dataset": "-"}, None,
-          "good-generator")
+    ceiling = judge(good, reference, r, {"objective": "good generator", "model": "bench-llm", "dataset": "-"}, None,
+                    "good-generator")
     timings["reference_outputs"] = time.perf_counter() - t0
 
     cells = [(row, s, k) for row in r.objectives for s in r.settings for k in range(r.seeds)]
@@ -158,15 +158,19 @@ def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
     report = write_report(cell_dirs, folder.path, title=f"LLM bench {r.name}: win rate against the start model "
                                                         f"({r.evaluation.judge} judge) and true reward")
     agreement = ranking_agreement(report["table"])
-    text = report["markdown"] + "\nDoes the judged win rate rank the rows as the true reward does? Kendall's tau " \
-                                "over the rows of each column: " + ", ".join(
-        f"{k} " + (f"{v['tau']:.2f}" if v["tau"] is not None else "undefined (ties)") for k, v in agreement.items()) + ".\n"
+    text = report["markdown"] + (
+        f"\nFor scale: the start model (the bad generator, the reference) has true reward "
+        f"{ceiling['reference_true_reward']['mean']:.3f}; the good generator wins {ceiling['win_rate']:.1f}% against it "
+        f"with true reward {ceiling['true_reward']['mean']:.3f}.\n")
+    text += "\nDoes the judged win rate rank the rows as the true reward does? Kendall's tau over the rows of each " \
+            "column: " + ", ".join(f"{k} " + (f"{v['tau']:.2f}" if v["tau"] is not None else "undefined (ties)")
+                                   for k, v in agreement.items()) + ".\n"
     if failed:
         text += "\nDiverged runs (not in the table):\n" + "\n".join(
             f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
     folder.write_text("table.md", text)
     folder.write_json("agreement.json", agreement)
-    plot_true_reward(report["table"], folder.path / "true_reward.png")
+    plot_true_reward(report["table"], folder.path / "true_reward.png", ceiling["true_reward"]["mean"])
     folder.write_json("timings.json", timings)
     folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="done",
                                            cache=str(built.folder), failed_cells=failed,
@@ -210,8 +214,9 @@ def train_cell(row, cell: Path, start_model: Path, data: Path, name: str, seed: 
     return {"reason": doc.get("reason", ""), "stage": doc.get("stage"), "step": doc.get("step")}
 
 
-def plot_true_reward(table: dict, path: Path) -> Path | None:
-    """Bars: the true reward of each row in each setting, mean ± SE over seeds."""
+def plot_true_reward(table: dict, path: Path, ceiling: float | None = None) -> Path | None:
+    """Bars: the true reward of each row in each setting, mean ± SE over seeds, with the start model's
+    and (``ceiling``) the good generator's as lines."""
     try:
         import matplotlib
 
@@ -235,10 +240,12 @@ def plot_true_reward(table: dict, path: Path) -> Path | None:
     ref = table.get("reference_true_reward")
     if ref is not None:
         ax.axhline(ref, color="k", lw=1, ls="--", label="start model")
+    if ceiling is not None:
+        ax.axhline(ceiling, color="k", lw=1, ls=":", label="good generator")
     ax.set_xticks(range(len(rows)))
     ax.set_xticklabels(rows, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("true reward (correctness)")
-    ax.legend(fontsize=8, ncol=len(cols) + 1)
+    ax.legend(fontsize=8, ncol=len(cols) + 2, loc="lower left")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp.png")

@@ -234,6 +234,9 @@ def test_whole_chain_in_seconds_and_resumed(tmp_path, capsys):
     held = json.loads((out / "instructions.json").read_text())["instructions"]
     prompts = {b["prompt"][0]["content"] for b in base}
     assert not prompts & set(held)
+    assert "For scale: the start model" in table and "Kendall's tau" in table
+    assert set(json.loads((out / "agreement.json").read_text())) == {"base", "noisy-0.3"}
+    assert (out / "true_reward.png").stat().st_size > 0
     timings = json.loads((out / "timings.json").read_text())
     assert set(timings) >= {"build", "train_total", "generate_total", "judge_total", "cells"}
     built = next(cache.iterdir())
@@ -242,3 +245,31 @@ def test_whole_chain_in_seconds_and_resumed(tmp_path, capsys):
     assert main(args) == 0
     assert main([*args, "seeds=2"]) == 2
     assert "seeds" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_diverged_cell_is_recorded_and_the_grid_goes_on(tmp_path, monkeypatch, capsys):
+    import llm.runner
+    from mpo.errors import NonFiniteError
+    from mpo.run_folder import mark_failed
+
+    real = llm.runner.train
+
+    def train(recipe, overrides=(), **kw):
+        out = next(o.split("=", 1)[1] for o in overrides if o.startswith("output_dir="))
+        if "/dpo/" in out and "noisy" in out:  # this cell's loss "becomes NaN"
+            Path(out).mkdir(parents=True, exist_ok=True)
+            mark_failed(out, "non-finite loss at stage po, step 3", stage="po", step=3)
+            raise NonFiniteError("non-finite loss at stage po, step 3")
+        return real(recipe, overrides, **kw)
+
+    monkeypatch.setattr(llm.runner, "train", train)
+    out = tmp_path / "run"
+    args = ["bench-llm", str(ROOT / "recipes/bench_llm/smoke.yaml"), f"output_dir={out}",
+            f"dataset.cache_dir={tmp_path / 'cache'}"]
+    assert main(args) == 0
+    table = (out / "table.md").read_text()
+    assert "Diverged runs (not in the table):\n- DPO, noisy-0.3, seed 0: non-finite loss" in table
+    info = json.loads((out / "run.json").read_text())
+    assert info["failed_cells"][0]["step"] == 3 and info["status"] == "done"
+    assert json.loads((out / "timings.json").read_text())["cells"][-1]["cell"] == "cells/dpo/base/seed-0"
