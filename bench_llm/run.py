@@ -125,26 +125,12 @@ def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
     for row, s, k in bar:
         bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
         cell = folder.path / "cells" / _slug(row.label) / s.name / f"seed-{k}"
-        t = {"cell": str(cell.relative_to(folder.path))}
-        timing_file = cell / "timing.json"
-        if timing_file.is_file() and is_done(cell):  # finished by an earlier, interrupted run of the grid
-            t = json.loads(timing_file.read_text())
-        t0 = time.perf_counter()
-        failure = train_cell(row, cell, built.start_model, data_paths[s.name], f"{_slug(row.label)}-{s.name}-seed-{k}",
-                             r.seed + k)
-        t.setdefault("train", time.perf_counter() - t0)
+        t, failure = run_cell(r, row, s, k, cell, built.start_model, data_paths[s.name], held_out, reference)
         if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
-            failed.append({"cell": t["cell"], "objective": row.label, "setting": s.name, "seed": k, **failure})
+            failed.append({"cell": str(cell.relative_to(folder.path)), "objective": row.label, "setting": s.name,
+                           "seed": k, **failure})
             continue
-        t0 = time.perf_counter()
-        outputs = generate(cell, held_out, cell / "eval", r, f"{_slug(row.label)}-{s.name}-seed-{k}")
-        t.setdefault("generate", time.perf_counter() - t0)
-        t0 = time.perf_counter()
-        judge(outputs, reference, r, {"objective": row.label, "model": "bench-llm", "dataset": s.name}, cell,
-              outputs.parent.name)
-        t.setdefault("judge", time.perf_counter() - t0)
-        write_json_atomic(timing_file, t)  # the times of the run that did the work, kept on resume
-        per_cell.append(t)
+        per_cell.append({"cell": str(cell.relative_to(folder.path)), **t})
         cell_dirs.append(str(cell))
     bar.close()
     timings["cells"] = per_cell
@@ -194,6 +180,29 @@ def ranking_agreement(table: dict) -> dict:
         out[setting] = {"tau": float(tau) if finite else None, "p_value": float(p) if finite else None,
                         "rows": len(cells)}
     return out
+
+
+def run_cell(r: LLMBenchRecipe, row, setting, k: int, cell: Path, start_model: Path, data: Path,
+             held_out: list[str], reference: Path) -> tuple[dict, dict | None]:
+    """One cell: ``mpo train``, then generation and judging; (seconds per stage, failure or None). The
+    seconds are those of the run that did the work (``timing.json``), also when a rerun finds it done."""
+    timing_file = cell / "timing.json"
+    if timing_file.is_file() and is_done(cell):
+        return json.loads(timing_file.read_text()), None
+    name = f"{_slug(row.label)}-{setting.name}-seed-{k}"
+    t0 = time.perf_counter()
+    failure = train_cell(row, cell, start_model, data, name, r.seed + k)
+    t = {"train": time.perf_counter() - t0}
+    if failure is not None:
+        return t, failure
+    t0 = time.perf_counter()
+    outputs = generate(cell, held_out, cell / "eval", r, name)
+    t["generate"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    judge(outputs, reference, r, {"objective": row.label, "model": "bench-llm", "dataset": setting.name}, cell, name)
+    t["judge"] = time.perf_counter() - t0
+    write_json_atomic(timing_file, t)
+    return t, None
 
 
 def train_cell(row, cell: Path, start_model: Path, data: Path, name: str, seed: int) -> dict | None:
