@@ -36,7 +36,8 @@ def test_shipped_rl_recipes_validate(capsys):
     ("checks.scaling.exact_agents=[2, 20]", "checks.scaling.exact_agents.1: 20 agents"),
     ("checks.decay.radii=[]", "checks.decay.radii: expected at least one radius"),
     ("name=../escape", "name: '../escape': use letters"),
-    ("method=ampo", "method: expected one of 'dnpg'"),
+    ("method=ampo", "only read with method: dnpg; remove it for method: ampo"),
+    ("method=pmd", "method: expected one of 'dnpg', 'ampo'"),
     ("network.edges=[[0, 1]]", "network.edges: only read with graph: edges"),
 ])
 def test_bad_recipes_are_refused_with_the_key(override, message, capsys, tmp_path):

@@ -43,6 +43,7 @@ from dataclasses import dataclass
 from typing import Any, Callable, Mapping, NamedTuple
 
 import array_api_compat
+import array_api_compat.numpy  # noqa: F401  (the submodule phi_inv_at uses; not imported by the package itself)
 import numpy as np
 
 from ..errors import ConfigError, InputError, nearest

@@ -1,7 +1,9 @@
 """RL recipes (``kind: rl``): the schema and its cross-field checks, without JAX.
 
-``method: dnpg`` (chapter 2) is the one method so far: a networked MDP (``network``), Algorithm 1's
-settings (``algorithm``) and the checks to run (``checks``; a check set to null is skipped).
+``method: dnpg`` (chapter 2): a networked MDP (``network``), Algorithm 1's settings (``algorithm``) and
+the checks to run (``checks``; a check set to null is skipped).
+``method: ampo`` (chapter 3): AMPO and PPO on gymnax environments (``ampo``: environments, seeds, the
+rows of the table, each a loss, a mirror map and step sizes, and ``mpo.rl.ampo.AMPOConfig`` settings).
 ``recipe_from_dict(data, source)`` (what ``mpo validate`` and ``mpo rl`` call, through
 ``mpo.recipe.load``) returns a validated :class:`RLRecipe` or raises ``ConfigError`` naming the file,
 the key path and the fix. docs/rl.md lists every key.
@@ -9,8 +11,9 @@ the key path and the fix. docs/rl.md lists every key.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
-from typing import Literal, Mapping
+from typing import Any, Literal, Mapping
 
 from mpo.recipe import build, check_folder_name, fail
 
@@ -81,16 +84,40 @@ class ChecksSpec:
 
 
 @dataclass
+class AMPORowSpec:
+    """One row of the AMPO table: a loss, a mirror map and its step sizes, and AMPOConfig settings."""
+
+    name: str
+    loss: Literal["ampo", "ppo"] = "ampo"
+    mirror_map: Any = "negentropy"  # a name (l2, negentropy, sinh, tanh, tsallis, ...) or {name: tsallis, q: 1.5}
+    eta: float = 1.0
+    eta_growth: float = 1.0  # eta_t = eta * eta_growth^t
+    settings: dict[str, Any] = field(default_factory=dict)  # this row's AMPOConfig keys (PPO's learning rate, ...)
+
+
+@dataclass
+class AMPOSpec:
+    envs: list[str] = field(default_factory=lambda: ["CartPole-v1", "Acrobot-v1"])
+    seeds: int = 8
+    settings: dict[str, Any] = field(default_factory=dict)  # AMPOConfig keys of every row (total_timesteps, ...)
+    rows: list[AMPORowSpec] = field(default_factory=lambda: [AMPORowSpec("negentropy"), AMPORowSpec("l2", mirror_map="l2")])
+    final_fraction: float = 0.1  # the table's return: the mean over this last fraction of the updates
+
+
+@dataclass
 class RLRecipe:
     kind: Literal["rl"]
     name: str
-    method: Literal["dnpg"] = "dnpg"
+    method: Literal["dnpg", "ampo"] = "dnpg"
     description: str = ""
     seed: int = 0
     output_dir: str | None = None  # default runs/rl/<name>
-    network: NetworkSpec = field(default_factory=NetworkSpec)
-    algorithm: AlgorithmSpec = field(default_factory=AlgorithmSpec)
-    checks: ChecksSpec = field(default_factory=ChecksSpec)
+    # method: dnpg (null: the defaults)
+    network: NetworkSpec | None = None
+    algorithm: AlgorithmSpec | None = None
+    checks: ChecksSpec | None = None
+    # method: ampo (null: the defaults)
+    ampo: AMPOSpec | None = None
 
 
 def exact_entries(n_agents: int, n_states: int, n_actions: int) -> int:
@@ -101,6 +128,12 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> RLRecipe:
     """The validated recipe, or a ConfigError naming file, key path, what was expected and the fix."""
     r = build(RLRecipe, data, source)  # types, unknown keys, and no NaN or infinity anywhere
     check_folder_name(r.name, source, "name")
+    if r.method == "ampo":
+        return _check_ampo(r, data, source)
+    if data.get("ampo") is not None:
+        raise fail(source, "ampo", "only read with method: ampo; remove it or set method: ampo")
+    r = dataclasses.replace(r, network=r.network or NetworkSpec(), algorithm=r.algorithm or AlgorithmSpec(),
+                            checks=r.checks or ChecksSpec())
     n, a, c = r.network, r.algorithm, r.checks
     _positive(source, {"network.n_states": (n.n_states, 2), "network.n_actions": (n.n_actions, 1),
                        "network.agents": (n.agents, 1), "network.rows": (n.rows, 1), "network.cols": (n.cols, 1),
@@ -168,6 +201,56 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> RLRecipe:
     return r
 
 
+def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
+    """method: ampo: no dnpg sections; every row's AMPOConfig builds for every environment name."""
+    from mpo.errors import ConfigError, nearest
+
+    from .ampo import AMPOConfig
+
+    for key in ("network", "algorithm", "checks"):
+        if data.get(key) is not None:
+            raise fail(source, key, "only read with method: dnpg; remove it for method: ampo")
+    a = r.ampo if r.ampo is not None else AMPOSpec()
+    if a.seeds < 1:
+        raise fail(source, "ampo.seeds", f"expected a positive integer, got {a.seeds}")
+    if not a.envs or not a.rows:
+        raise fail(source, "ampo", "expected at least one environment (envs) and one row (rows)")
+    if not 0.0 < a.final_fraction <= 1.0:
+        raise fail(source, "ampo.final_fraction", f"expected a number in (0, 1], got {a.final_fraction}")
+    keys = [f.name for f in dataclasses.fields(AMPOConfig)]
+    for i, env in enumerate(a.envs):
+        known = gymnax_envs()
+        if known is not None and env not in known:
+            raise fail(source, f"ampo.envs.{i}", f"{env!r} is not a gymnax environment.{nearest(env, known)} "
+                                                 f"Classic control: CartPole-v1, Acrobot-v1; MinAtar: Breakout-MinAtar, ...")
+    names = [row.name for row in a.rows]
+    for i, row in enumerate(a.rows):
+        check_folder_name(row.name, source, f"ampo.rows.{i}.name")
+        if names.index(row.name) != i:
+            raise fail(source, f"ampo.rows.{i}.name", f"row {row.name!r} is named twice")
+        for where, settings in (("ampo.settings", a.settings), (f"ampo.rows.{i}.settings", row.settings)):
+            for k in settings:
+                if k not in keys or k in ("env", "loss", "mirror_map", "eta", "eta_growth"):
+                    raise fail(source, f"{where}.{k}", f"not an AMPOConfig setting (loss, mirror_map, eta and "
+                                                       f"eta_growth are row keys).{nearest(k, keys)}")
+        for env in a.envs:
+            try:
+                AMPOConfig(env=env, loss=row.loss, mirror_map=row.mirror_map, eta=row.eta, eta_growth=row.eta_growth,
+                           **{**a.settings, **row.settings})
+            except ConfigError as e:
+                raise fail(source, f"ampo.rows.{i}", str(e)) from None
+    return dataclasses.replace(r, ampo=a)
+
+
+def gymnax_envs() -> list[str] | None:
+    """gymnax's registered environment names (None without gymnax: the run then says what to install)."""
+    try:
+        import gymnax
+    except ImportError:
+        return None
+    return list(gymnax.registered_envs)
+
+
 def n_agents(n: NetworkSpec) -> int:
     return n.rows * n.cols if n.graph == "grid" else n.agents
 
@@ -197,7 +280,8 @@ def _exact_fits(source, where, k, n: NetworkSpec):
 def resolved(r: RLRecipe, source: str | None = None) -> RLRecipe:
     """Defaults spelled out: the output folder and the network's seed (``source`` is not needed: the
     name is required)."""
-    import dataclasses
-
+    out = r.output_dir or f"runs/rl/{r.name}"
+    if r.method == "ampo":
+        return dataclasses.replace(r, output_dir=out)
     net = dataclasses.replace(r.network, seed=r.seed if r.network.seed is None else r.network.seed)
-    return dataclasses.replace(r, output_dir=r.output_dir or f"runs/rl/{r.name}", network=net)
+    return dataclasses.replace(r, output_dir=out, network=net)

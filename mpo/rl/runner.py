@@ -54,7 +54,11 @@ def make_network(n: NetworkSpec, n_agents_override: int | None = None, kappa: fl
 
 
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
-    """Run every check the recipe names; returns the run folder."""
+    """Run every check the recipe names; returns the run folder. ``method: ampo`` runs ``ampo_run.run``."""
+    if recipe.method == "ampo":
+        from .ampo_run import run as run_ampo
+
+        return run_ampo(recipe, source)
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     run_dir = folder.path

@@ -1,0 +1,156 @@
+"""``mpo rl RECIPE`` for ``method: ampo``: chapter 3's Figure 1 (AMPO with several mirror maps against
+PPO on gymnax environments), one file per (environment, row) in the run folder.
+
+Run folder (``output_dir``, default runs/rl/<name>):
+    resolved_recipe.yaml, run.json        the recipe as run; versions, seed, machine
+    curves/<env>/<row>.json               per seed and update: mean return of the episodes that ended;
+                                          the config, seconds, env steps per second, the final return
+    figure1_<env>.png                     mean ± standard error over seeds against env steps, per row
+    table.md                              final return (mean over the last ``final_fraction`` of updates,
+                                          ± standard error over seeds), seconds and env steps/s per row
+    DONE                                  written last
+
+Each (environment, row) is one compiled program vmapped over the recipe's seeds
+(``mpo.rl.ampo.run_seeds``); a rerun skips the pairs whose file exists (resume).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from pathlib import Path
+
+from mpo.provenance import run_info
+from mpo.recipe import dump_yaml
+from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
+
+from .recipe import RLRecipe, resolved
+
+log = logging.getLogger("mpo.rl")
+
+
+def config_of(recipe: RLRecipe, env: str, row):
+    from .ampo import AMPOConfig
+
+    a = recipe.ampo
+    return AMPOConfig(env=env, loss=row.loss, mirror_map=row.mirror_map, eta=row.eta, eta_growth=row.eta_growth,
+                      **{**a.settings, **row.settings})
+
+
+def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
+    """All seeds of one (environment, row): curves, final return, wall time and throughput."""
+    import numpy as np
+
+    from .ampo import final_return, run_seeds
+
+    cfg = config_of(recipe, env, row)
+    start = time.perf_counter()
+    curves = run_seeds(cfg, recipe.ampo.seeds, seed)
+    seconds = time.perf_counter() - start
+    ret = np.asarray(curves["episode_return"])
+    k = max(1, int(math.ceil(recipe.ampo.final_fraction * ret.shape[1])))
+    per_seed = np.nanmean(ret[:, -k:], axis=1)
+    mean, se = mean_se(per_seed)
+    steps = cfg.num_updates * cfg.num_envs * cfg.num_steps
+    return {"env": env, "row": row.name, "loss": row.loss, "mirror_map": row.mirror_map, "eta": row.eta,
+            "eta_growth": row.eta_growth, "seeds": recipe.ampo.seeds, "config": json_safe(vars(cfg)),
+            "env_steps_per_seed": steps, "seconds": seconds, "env_steps_per_second": steps * recipe.ampo.seeds / seconds,
+            "final_return": mean, "final_return_se": se, "final_return_per_seed": per_seed.tolist(),
+            "final_updates": k, "check_final_return": final_return(curves, recipe.ampo.final_fraction),
+            "episode_return": ret.tolist(), "episodes": np.asarray(curves["episodes"]).tolist()}
+
+
+def run(recipe: RLRecipe, source: str | None = None) -> Path:
+    from tqdm import tqdm
+
+    r = resolved(recipe)
+    folder = RunFolder(r.output_dir)
+    if not folder.start(dump_yaml(r), kind="rl-ampo", recipe=source, seed=r.seed):
+        log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
+        return folder.path
+    pairs = [(env, row) for env in r.ampo.envs for row in r.ampo.rows]
+    results = []
+    bar = tqdm(pairs, desc="ampo: (env, row), all seeds at once", unit="run")
+    for env, row in bar:
+        bar.set_postfix_str(f"{env} / {row.name}")
+        path = folder.path / "curves" / env / f"{row.name}.json"
+        if not path.exists():
+            folder.write_json(str(path.relative_to(folder.path)), json_safe(run_pair(r, env, row, r.seed)))
+        results.append(json.loads(path.read_text()))
+    bar.close()
+    write_text_atomic(folder.path / "table.md", table(r, results))
+    plot_curves(folder.path, r, results)
+    folder.write_json("run.json", run_info(kind="rl-ampo", recipe=source, seed=r.seed, status="done"))
+    folder.finish(pairs=len(pairs))
+    return folder.path
+
+
+def table(r: RLRecipe, results: list[dict]) -> str:
+    envs = list(dict.fromkeys(x["env"] for x in results))
+    rows = list(dict.fromkeys(x["row"] for x in results))
+    cell = {(x["env"], x["row"]): x for x in results}
+    lines = [f"**{r.name}: final return (mean of the last {r.ampo.final_fraction:.0%} of updates, mean ± standard "
+             f"error over {r.ampo.seeds} seeds)**", "",
+             "| row | loss | mirror map | eta | " + " | ".join(envs) + " | seconds | env steps/s |",
+             "|---|---|---|---:|" + "---:|" * len(envs) + "---:|---:|"]
+    for name in rows:
+        first = next(x for x in results if x["row"] == name)
+        vals = []
+        for env in envs:
+            x = cell.get((env, name))
+            vals.append("-" if x is None else f"{x['final_return']:.1f} ± {x['final_return_se'] or 0:.1f}")
+        secs = sum(cell[(e, name)]["seconds"] for e in envs if (e, name) in cell)
+        rate = sum(cell[(e, name)]["env_steps_per_second"] for e in envs if (e, name) in cell) / len(envs)
+        mm = map_name(first["mirror_map"]) if first["loss"] == "ampo" else "(softmax)"
+        eta = f"{first['eta']:g}" + (f" x {first['eta_growth']:g}^t" if first["eta_growth"] != 1 else "")
+        lines.append(f"| {name} | {first['loss']} | {mm} | {eta} | " + " | ".join(vals) + f" | {secs:.0f} | {rate:.0f} |")
+    steps = results[0]["env_steps_per_seed"]
+    lines += ["", f"{steps} environment steps per seed; env steps/s counts every seed of a run (one vmapped program), "
+                  f"averaged over the environments."]
+    return "\n".join(lines) + "\n"
+
+
+def map_name(spec) -> str:
+    """``tsallis(q=1.5)`` for {name: tsallis, q: 1.5}; a name as it is."""
+    if isinstance(spec, dict):
+        params = ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
+                           for k, v in spec.items() if k != "name")
+        return f"{spec['name']}({params})" if params else str(spec["name"])
+    return str(spec)
+
+
+def plot_curves(run_dir: Path, r: RLRecipe, results: list[dict]) -> list[Path]:
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return []
+    import numpy as np
+
+    written = []
+    for env in dict.fromkeys(x["env"] for x in results):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        for x in (x for x in results if x["env"] == env):
+            ret = np.asarray(x["episode_return"], dtype=float)
+            with np.errstate(all="ignore"):
+                mean = np.nanmean(ret, axis=0)
+                se = np.nanstd(ret, axis=0, ddof=1) / np.sqrt(np.sum(np.isfinite(ret), axis=0))
+            steps = np.arange(1, ret.shape[1] + 1) * x["env_steps_per_seed"] / ret.shape[1]
+            (line,) = ax.plot(steps, mean, lw=1, label=x["row"])
+            ax.fill_between(steps, mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel("episode return")
+        ax.set_title(f"{env}: mean ± SE over {r.ampo.seeds} seeds")
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = run_dir / f"figure1_{env}.png"
+        tmp = path.with_suffix(".tmp.png")
+        fig.savefig(tmp, dpi=120)
+        plt.close(fig)
+        tmp.replace(path)
+        written.append(path)
+    return written

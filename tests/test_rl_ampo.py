@@ -1,0 +1,102 @@
+"""AMPO on gymnax (mpo.rl.ampo) and its front end (mpo rl, method: ampo): eq. (14)'s target against the
+examples it reduces to, bad settings refused, a short run that learns CartPole, and the whole command
+with its files and resume."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mpo.cli import main
+from mpo.errors import ConfigError
+
+ROOT = Path(__file__).resolve().parents[1]
+jax = pytest.importorskip("jax")
+pytest.importorskip("gymnax")
+
+
+def test_regression_target_is_npg_for_negentropy_and_projected_q_descent_for_l2():
+    from mpo.rl.ampo import regression_target
+    from mpo.rl.projections import potential, project
+
+    rng = np.random.default_rng(0)
+    q, f = rng.normal(size=(5, 3)), rng.normal(size=(5, 3))
+    eta_prev, eta = 0.7, 1.3
+    neg = potential("negentropy")
+    lam = np.asarray(project(eta_prev * f, neg).lam)
+    t = np.asarray(regression_target(q, f, lam[:, None], eta_prev, eta, neg.phi_inv_zero))
+    np.testing.assert_allclose(t, q + eta_prev / eta * f, rtol=1e-12)  # Example 3.7: Q-NPG
+    # Example 3.6: with l2, Proj(eta f^{t+1}) for f^{t+1} = target is Proj(pi^t + eta Q)
+    l2 = potential("l2")
+    prev = project(eta_prev * f, l2)
+    t = np.asarray(regression_target(q, f, np.asarray(prev.lam)[:, None], eta_prev, eta, l2.phi_inv_zero))
+    np.testing.assert_allclose(np.asarray(project(eta * t, l2).pi), np.asarray(project(np.asarray(prev.pi) + eta * q, l2).pi),
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("changes, message", [
+    ({"num_minibatches": 3}, "num_minibatches (3) must divide"),
+    ({"total_timesteps": 10}, "below one update"),
+    ({"loss": "ppo", "mirror_map": "l2"}, "loss: ppo trains the softmax policy"),
+    ({"eta": 0.0}, "eta: expected a number > 0"),
+    ({"mirror_map": "l3"}, "unknown omega-potential 'l3'"),
+])
+def test_bad_settings_are_refused(changes, message):
+    from mpo.rl.ampo import AMPOConfig
+
+    with pytest.raises(ConfigError, match=message.replace("(", r"\(").replace(")", r"\)")):
+        AMPOConfig(**changes)
+
+
+def test_unknown_environment_names_the_nearest():
+    from mpo.rl.ampo import make_env
+
+    with pytest.raises(ConfigError, match="CartPole-v1"):
+        make_env("CartPole-v2")
+
+
+@pytest.mark.slow
+def test_ampo_learns_cartpole_in_a_few_updates():
+    from mpo.rl.ampo import AMPOConfig, final_return, run_seeds
+
+    cfg = AMPOConfig(mirror_map="l2", total_timesteps=40960, num_envs=8, num_steps=128)
+    out = run_seeds(cfg, seeds=2, seed=0)
+    assert out["episode_return"].shape == (2, cfg.num_updates)
+    assert np.all(out["eta"] == 1.0)
+    first = np.nanmean(out["episode_return"][:, :3])
+    assert first < 40 and final_return(out, 0.2) > 2 * first  # a random CartPole policy lasts about 22 steps
+    grown = run_seeds(cfg.replace(total_timesteps=4096, eta_growth=1.5, mirror_map="tsallis"), seeds=1)
+    np.testing.assert_allclose(grown["eta"][0], 1.5 ** np.arange(4), rtol=1e-6)  # geometric step sizes
+
+
+@pytest.mark.slow
+def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["rl", str(ROOT / "recipes/rl/ampo_smoke.yaml"), f"output_dir={out}",
+            "ampo.rows=[{name: negentropy}, {name: ppo, loss: ppo}]"]
+    assert main(args) == 0
+    table = (out / "table.md").read_text()
+    assert "| negentropy | ampo | negentropy | 1 |" in table and "| ppo | ppo | (softmax) |" in table
+    curve = json.loads((out / "curves/CartPole-v1/negentropy.json").read_text())
+    assert np.asarray(curve["episode_return"]).shape == (2, 10) and curve["env_steps_per_seed"] == 2560
+    assert curve["final_return"] == pytest.approx(curve["check_final_return"])
+    assert (out / "figure1_CartPole-v1.png").stat().st_size > 0 and (out / "DONE").is_file()
+    assert main(args) == 0  # finished: returns at once
+    assert main([*args, "ampo.seeds=3"]) == 2  # another recipe into the same folder is refused
+    assert "seeds" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("override, message", [
+    ("ampo.settings.learnig_rate=1", "ampo.settings.learnig_rate: not an AMPOConfig setting"),
+    ("ampo.rows.0.settings.eta=2", "ampo.rows.0.settings.eta: not an AMPOConfig setting"),
+    ("network.agents=4", "network: only read with method: dnpg"),
+    ("ampo.rows.1.mirror_map=l3", "unknown omega-potential 'l3'"),
+    ("ampo.envs=[CartPol-v1]", "not a gymnax environment"),
+    ("ampo.rows.1.name=negentropy", "named twice"),
+])
+def test_bad_ampo_recipes_are_refused_before_work(override, message, capsys):
+    assert main(["rl", str(ROOT / "recipes/rl/ampo_smoke.yaml"), override, "--dry-run"]) == 2
+    assert message in capsys.readouterr().err
