@@ -7,7 +7,8 @@ Run folder (``output_dir``, default runs/rl/<name>):
                                           the config, seconds, env steps per second, the final return
     figure1_<env>.png                     mean ± standard error over seeds against env steps, per row
     table.md                              final return (mean over the last ``final_fraction`` of updates,
-                                          ± standard error over seeds), seconds and env steps/s per row
+                                          ± standard error over seeds), the best window of that length,
+                                          seconds and env steps/s per row
     DONE                                  written last
 
 Each (environment, row) is one compiled program vmapped over the recipe's seeds
@@ -20,6 +21,7 @@ import json
 import logging
 import math
 import time
+import warnings
 from pathlib import Path
 
 from mpo.provenance import run_info
@@ -92,7 +94,7 @@ def table(r: RLRecipe, results: list[dict]) -> str:
     rows = list(dict.fromkeys(x["row"] for x in results))
     cell = {(x["env"], x["row"]): x for x in results}
     lines = [f"**{r.name}: final return (mean of the last {r.ampo.final_fraction:.0%} of updates, mean ± standard "
-             f"error over {r.ampo.seeds} seeds)**", "",
+             f"error over {r.ampo.seeds} seeds) and, in brackets, the best window of that length**", "",
              "| row | loss | mirror map | eta | " + " | ".join(envs) + " | seconds | env steps/s |",
              "|---|---|---|---:|" + "---:|" * len(envs) + "---:|---:|"]
     for name in rows:
@@ -100,7 +102,8 @@ def table(r: RLRecipe, results: list[dict]) -> str:
         vals = []
         for env in envs:
             x = cell.get((env, name))
-            vals.append("-" if x is None else f"{x['final_return']:.1f} ± {x['final_return_se'] or 0:.1f}")
+            vals.append("-" if x is None else f"{x['final_return']:.1f} ± {x['final_return_se'] or 0:.1f} "
+                                              f"[{best_window(x, r.ampo.final_fraction):.1f}]")
         secs = sum(cell[(e, name)]["seconds"] for e in envs if (e, name) in cell)
         rate = sum(cell[(e, name)]["env_steps_per_second"] for e in envs if (e, name) in cell) / len(envs)
         mm = map_name(first["mirror_map"]) if first["loss"] == "ampo" else "(softmax)"
@@ -110,6 +113,20 @@ def table(r: RLRecipe, results: list[dict]) -> str:
     lines += ["", f"{steps} environment steps per seed; env steps/s counts every seed of a run (one vmapped program), "
                   f"averaged over the environments."]
     return "\n".join(lines) + "\n"
+
+
+def best_window(result: dict, fraction: float) -> float:
+    """The highest mean return over any window of ``fraction`` of the updates (seed-averaged curve):
+    where a run peaked, beside where it ended."""
+    import numpy as np
+
+    ret = np.asarray(result["episode_return"], dtype=float)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # updates in which no episode ended anywhere
+        curve = np.nanmean(ret, axis=0)
+    k = max(1, int(math.ceil(fraction * curve.size)))
+    windows = [np.nanmean(curve[i:i + k]) for i in range(curve.size - k + 1)]
+    return float(np.nanmax(windows))
 
 
 def map_name(spec) -> str:
@@ -136,7 +153,8 @@ def plot_curves(run_dir: Path, r: RLRecipe, results: list[dict]) -> list[Path]:
         fig, ax = plt.subplots(figsize=(6, 4))
         for x in (x for x in results if x["env"] == env):
             ret = np.asarray(x["episode_return"], dtype=float)
-            with np.errstate(all="ignore"):
+            with np.errstate(all="ignore"), warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)  # updates in which no episode ended anywhere
                 mean = np.nanmean(ret, axis=0)
                 se = np.nanstd(ret, axis=0, ddof=1) / np.sqrt(np.sum(np.isfinite(ret), axis=0))
             steps = np.arange(1, ret.shape[1] + 1) * x["env_steps_per_seed"] / ret.shape[1]
