@@ -2,7 +2,9 @@
 # generator (the start model, already supervised fine-tuned: model.is_sft_checkpoint), fp32 on CPU.
 # Each objective's file in this folder inherits them and sets the objective and stages, as the Table 2
 # recipes do with _base/table2.yaml. `mpo bench-llm` sets model.name_or_path, data.train.0.name,
-# output_dir and seed for each cell of its grid.
+# output_dir and seed for each cell of its grid; the paths below are placeholders. By hand:
+# mpo train recipes/llm/synthetic/dpo.yaml model.name_or_path=<cache>/bench_llm-<key>/generators/bad/model
+#   data.train.0.name=runs/bench_llm/quickstart/data/base/train.jsonl output_dir=runs/llm/synthetic-dpo
 kind: llm
 name: synthetic-base
 description: LLM bench preference run (CPO)

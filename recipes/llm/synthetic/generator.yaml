@@ -1,7 +1,8 @@
 # The LLM bench's generators (bench_llm, docs/bench_llm.md): a small Llama trained from scratch by
 # supervised fine-tuning on demonstrations of the synthetic task (full fine-tuning, fp32, CPU).
 # `mpo bench-llm` sets model.name_or_path (the seeded random base model), data.train.0.name (the
-# demonstrations), output_dir and seed; alone, this file trains on the quick start's cached base model.
+# demonstrations), output_dir and seed; the paths below are placeholders. By hand: mpo train this file
+# model.name_or_path=<cache>/bench_llm-<key>/base_model data.train.0.name=<cache>/bench_llm-<key>/generators/good.jsonl
 kind: llm
 name: synthetic-generator
 description: a generator of the synthetic task, trained from scratch (SFT, full fine-tuning)
