@@ -73,6 +73,16 @@ def test_ampo_learns_cartpole_in_a_few_updates():
 
 
 @pytest.mark.slow
+def test_minatar_observations_are_flattened_for_the_same_networks():
+    from mpo.rl.ampo import AMPOConfig, run_seeds
+
+    cfg = AMPOConfig(env="Breakout-MinAtar", mirror_map="l2", total_timesteps=1024, num_envs=4, num_steps=128,
+                     update_epochs=1, num_minibatches=2)
+    out = run_seeds(cfg, seeds=1)
+    assert out["episode_return"].shape == (1, 2) and np.all(np.isfinite(out["actor_loss"]))
+
+
+@pytest.mark.slow
 def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["rl", str(ROOT / "recipes/rl/ampo_smoke.yaml"), f"output_dir={out}",
