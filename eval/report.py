@@ -44,6 +44,7 @@ class Entry:
     summary: dict
     labels: dict = field(default_factory=dict)
     label_sources: dict = field(default_factory=dict)
+    seed: int | None = None        # the training run's seed (run.json), None when unknown
 
 
 # -- finding summaries ---------------------------------------------------------------------------------
@@ -216,7 +217,7 @@ def collect(args: Sequence[str], judge: str | None = None, label_args: Sequence[
             raise InputError(f"{path}: the judging is incomplete ({summary.get('n_failed')} failed judgements); "
                              f"rerun mpo eval alpaca for it first")
         labels, sources = resolve_labels(arg, path, summary, explicit.get(arg, {}))
-        entries.append(Entry(arg, path, summary, labels, sources))
+        entries.append(Entry(arg, path, summary, labels, sources, run_seed(summary)))
     return entries
 
 
@@ -229,9 +230,9 @@ def _fmt(v, e, digits):
     return f"{v:.{digits}f}±{e:.{digits}f}" if e is not None else f"{v:.{digits}f}"
 
 
-def run_seed(e: Entry) -> int | None:
-    """The training seed of an entry's run (its run.json), None when unknown."""
-    run = e.summary.get("run_dir")
+def run_seed(summary: dict) -> int | None:
+    """The training seed of a judged run (its run.json), None when unknown."""
+    run = summary.get("run_dir")
     if not run or not (Path(run) / "run.json").is_file():
         return None
     seed = _read_json(Path(run) / "run.json").get("seed")
@@ -286,7 +287,7 @@ def build_table(entries: Sequence[Entry], digits: int = 1, allow_mixed: bool = F
             rows.append(e.labels["objective"])
         groups.setdefault((e.labels["objective"], col), []).append(e)
     for key, group in groups.items():  # several runs of a cell are seeds of it, or a labelling mistake
-        seeds = [run_seed(e) for e in group]
+        seeds = [e.seed for e in group]
         if len(group) > 1 and (None in seeds or len(set(seeds)) < len(seeds)):
             raise InputError(f"{group[0].arg} and {group[1].arg} both are {key[0]} on {key[1][0]}, {key[1][1]} and "
                              f"are not runs with different training seeds; give one of them another label "
@@ -320,7 +321,7 @@ def build_table(entries: Sequence[Entry], digits: int = 1, allow_mixed: bool = F
                          "best_wr": f["win_rate"] == best_wr[col],
                          "best_lc": lc_text is not None and f["lc"] == best_lc[col],
                          "true_reward": f["true_reward"], "true_reward_se": f["true_reward_se"],
-                         "n_seeds": f["n_seeds"], "entry": groups[(r, col)][0], "entries": groups[(r, col)]})
+                         "n_seeds": f["n_seeds"], "entries": groups[(r, col)]})
         table.append(line)
     refs_truth = {(e.summary.get("reference_true_reward") or {}).get("mean") for e in entries}
     return {"rows": rows, "columns": columns, "cells": table, "notes": notes, "entries": list(entries),
@@ -328,6 +329,14 @@ def build_table(entries: Sequence[Entry], digits: int = 1, allow_mixed: bool = F
             "has_true_reward": any(c is not None and c["true_reward"] is not None for line in table for c in line),
             "reference_true_reward": refs_truth.pop() if len(refs_truth) == 1 else None,
             "seeds": sorted({c["n_seeds"] for line in table for c in line if c is not None})}
+
+
+def _heads(t: dict) -> list[str]:
+    """The header row: objective, then per column its win rate and, when there is one, its true reward."""
+    head = ["objective"]
+    for m, d in t["columns"]:
+        head += [f"{m}, {d}"] + ([f"{d}: true reward"] if t.get("has_true_reward") else [])
+    return head
 
 
 def _truth_text(c, digits: int) -> str:
@@ -338,9 +347,7 @@ def _truth_text(c, digits: int) -> str:
 
 def to_markdown(t: dict, title: str | None = None) -> str:
     truth = t.get("has_true_reward")
-    head = ["objective"]
-    for m, d in t["columns"]:
-        head += [f"{m}, {d}"] + ([f"{d}: true reward"] if truth else [])
+    head = _heads(t)
     lines = []
     if title:
         lines += [f"**{title}**", ""]
@@ -379,10 +386,7 @@ def to_csv_wide(t: dict) -> str:
     buf = io.StringIO()
     w = csv.writer(buf)
     truth = t.get("has_true_reward")
-    head = ["objective"]
-    for m, d in t["columns"]:
-        head += [f"{m}, {d}"] + ([f"{d}: true reward"] if truth else [])
-    w.writerow(head)
+    w.writerow(_heads(t))
     for r, line in zip(t["rows"], t["cells"]):
         out = [r]
         for c in line:
@@ -414,7 +418,7 @@ def to_csv_long(t: dict) -> str:
                 s = e.summary
                 truth = s.get("true_reward") or {}
                 w.writerow({"objective": e.labels["objective"], "model": e.labels["model"],
-                            "dataset": e.labels["dataset"], "seed": run_seed(e), "win_rate": s["win_rate"],
+                            "dataset": e.labels["dataset"], "seed": e.seed, "win_rate": s["win_rate"],
                             "standard_error": s.get("standard_error"),
                             "length_controlled_winrate": s.get("length_controlled_winrate"),
                             "lc_standard_error": s.get("lc_standard_error"),
