@@ -57,12 +57,19 @@ class Built:
     prompts: list[str]  # every prompt the pairs were drawn from (held-out evaluation excludes them)
 
 
+def sections(r: LLMBenchRecipe) -> dict:
+    """The recipe sections the built models and pools depend on (the manifest records them)."""
+    return json.loads(json.dumps({"task": to_dict(r.task), "model": to_dict(r.model),
+                                  "generators": to_dict(r.generators), "dataset": to_dict(r.dataset),
+                                  "seed": r.data_seed}, default=str))
+
+
 def cache_key(r: LLMBenchRecipe) -> str:
-    gen_text = Path(r.generators.recipe).read_text()
-    doc = {"task": to_dict(r.task), "model": to_dict(r.model), "generators": {**to_dict(r.generators),
-                                                                                "recipe": gen_text},
-           "dataset": {k: v for k, v in to_dict(r.dataset).items() if k != "cache_dir"}, "seed": r.data_seed,
-           "versions": {k: versions().get(k) for k in ("torch", "transformers", "trl", "peft")}}
+    """The hash of ``sections`` (less the cache folder itself), the generator recipe's text and the versions."""
+    doc = sections(r)
+    doc["generators"]["recipe"] = Path(r.generators.recipe).read_text()
+    doc["dataset"].pop("cache_dir")
+    doc["versions"] = {k: versions().get(k) for k in ("torch", "transformers", "trl", "peft")}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -97,22 +104,36 @@ def train_generator(r: LLMBenchRecipe, name: str, base: Path, data: Path, out: P
     return run_dir / "model"
 
 
+def outputs(model_or_run: Path, instructions: list[str], out: Path, settings, name: str) -> Path:
+    """``eval.generate``'s outputs file for ``instructions`` (resumable; sampling seeded per batch) from a
+    model folder or an ``mpo train`` run folder."""
+    from eval.generate import ModelSpec, generate_outputs, spec_from_run
+
+    spec = (spec_from_run(model_or_run) if (model_or_run / "run.json").is_file()
+            else ModelSpec(name_or_path=str(model_or_run), dtype="float32"))
+    generate_outputs(spec, [{"instruction": i, "dataset": "bench_llm"} for i in instructions], out, settings, name=name,
+                     dataset="bench_llm", instructions_info={"source": "bench_llm", "n": len(instructions)},
+                     device="cpu")
+    return out / "model_outputs.json"
+
+
 def sample(model: Path, prompts: list[str], out: Path, r: LLMBenchRecipe, seed: int) -> list[str]:
-    """One sampled response per prompt (``eval.generate``, seeded per batch: resumable, reproducible)."""
-    from eval.generate import GenerationSettings, ModelSpec, generate_outputs
+    """One sampled response per prompt, in the order of ``prompts``."""
+    from eval.generate import GenerationSettings
 
     settings = GenerationSettings(max_new_tokens=r.dataset.max_new_tokens, do_sample=True,
                                   temperature=r.dataset.temperature, seed=seed, batch_size=256)
-    generate_outputs(ModelSpec(name_or_path=str(model), dtype="float32"), [{"instruction": p} for p in prompts], out,
-                     settings, name=out.name, dataset="bench_llm", instructions_info={"n": len(prompts)}, device="cpu")
-    rows = json.loads((out / "model_outputs.json").read_text())
-    by = {x["instruction"]: x["output"] for x in rows}
+    by = {x["instruction"]: x["output"] for x in json.loads(outputs(model, prompts, out, settings, out.name).read_text())}
     return [by[p] for p in prompts]
 
 
-def label_pairs(prompts, first, second, sources, r: LLMBenchRecipe, rng: random.Random) -> tuple[list[dict], dict]:
-    """Bradley-Terry labels; pairs with identical or empty responses skipped (and counted); the first
-    ``dataset.rows`` kept."""
+def label_pairs(prompts, draws, sources, second_draw: int, r: LLMBenchRecipe,
+                rng: random.Random) -> tuple[list[dict], dict]:
+    """The pool whose pair i is (draw 0 of generator sources[i][0], draw ``second_draw`` of generator
+    sources[i][1]) for prompt i, with Bradley-Terry labels; pairs with identical or empty responses
+    skipped (and counted); the first ``dataset.rows`` kept."""
+    first = [draws[(s[0], 0)][i] for i, s in enumerate(sources)]
+    second = [draws[(s[1], second_draw)][i] for i, s in enumerate(sources)]
     pairs, skipped = [], {"identical": 0, "empty": 0}
     for p, a, b, src in zip(prompts, first, second, sources):
         if not a.strip() or not b.strip():  # a generator that stopped at once: no row a trainer accepts
@@ -167,17 +188,12 @@ def build(r: LLMBenchRecipe) -> Built:
     manifest = {"key": key, "prompts": len(prompts), "pools": {}}
     pools = {}
     # base: one of each generator per prompt, in random order
-    order = [rng.random() < 0.5 for _ in prompts]
-    src = [("good", "bad") if o else ("bad", "good") for o in order]
-    first = [draws[(s[0], 0)][i] for i, s in enumerate(src)]
-    second = [draws[(s[1], 0)][i] for i, s in enumerate(src)]
-    pools["base"], skipped = label_pairs(prompts, first, second, src, r, rng)
+    src = [("good", "bad") if rng.random() < 0.5 else ("bad", "good") for _ in prompts]
+    pools["base"], skipped = label_pairs(prompts, draws, src, 0, r, rng)
     manifest["pools"]["base"] = {"rows": len(pools["base"]), "skipped": skipped}
     # mixed: each side from a generator drawn at random (the second side uses the second draw)
     src = [(rng.choice(("good", "bad")), rng.choice(("good", "bad"))) for _ in prompts]
-    first = [draws[(s[0], 0)][i] for i, s in enumerate(src)]
-    second = [draws[(s[1], 1)][i] for i, s in enumerate(src)]
-    pools["mixed"], skipped = label_pairs(prompts, first, second, src, r, rng)
+    pools["mixed"], skipped = label_pairs(prompts, draws, src, 1, r, rng)
     manifest["pools"]["mixed"] = {"rows": len(pools["mixed"]), "skipped": skipped}
     for name, pairs in pools.items():
         if len(pairs) < r.dataset.rows:
@@ -191,9 +207,7 @@ def build(r: LLMBenchRecipe) -> Built:
     marks = list(clock.items())
     manifest["seconds"] = {name: round(t - marks[i - 1][1], 2) for i, (name, t) in enumerate(marks) if i}
     manifest["seconds"]["total"] = round(time.perf_counter() - clock["start"], 2)
-    write_json_atomic(folder / "manifest.json", {**manifest, "recipe_sections": json.loads(json.dumps(
-        {"task": to_dict(r.task), "model": to_dict(r.model), "generators": to_dict(r.generators),
-         "dataset": to_dict(r.dataset), "seed": seed}, default=str)), "versions": versions()})
+    write_json_atomic(folder / "manifest.json", {**manifest, "recipe_sections": sections(r), "versions": versions()})
     write_text_atomic(folder / "generator_recipe.yaml", Path(r.generators.recipe).read_text())
     mark_done(folder, key=key)
     return _load(folder, paths)

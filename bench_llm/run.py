@@ -38,7 +38,7 @@ from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, is_done, write_json_atomic
 
-from .build import build, distinct_instructions, setting_rows, write_jsonl
+from .build import build, distinct_instructions, outputs, setting_rows, write_jsonl
 from .recipe import LLMBenchRecipe, load_recipe, resolved
 
 log = logging.getLogger("bench_llm")
@@ -59,17 +59,11 @@ def _quiet_libraries() -> None:
 
 
 def generate(model_or_run: Path, instructions: list[str], out: Path, r: LLMBenchRecipe, name: str) -> Path:
-    """Greedy outputs for the held-out instructions (``eval.generate``); ``model_or_run`` is a model folder
-    or an ``mpo train`` run folder."""
-    from eval.generate import GenerationSettings, ModelSpec, generate_outputs, spec_from_run
+    """Greedy outputs for the held-out instructions (``build.outputs``)."""
+    from eval.generate import GenerationSettings
 
-    spec = (spec_from_run(model_or_run) if (model_or_run / "run.json").is_file()
-            else ModelSpec(name_or_path=str(model_or_run), dtype="float32"))
     settings = GenerationSettings(max_new_tokens=r.evaluation.max_new_tokens, batch_size=r.evaluation.batch_size)
-    generate_outputs(spec, [{"instruction": i, "dataset": "bench_llm"} for i in instructions], out, settings, name=name,
-                     dataset="bench_llm", instructions_info={"source": "bench_llm", "n": len(instructions)},
-                     device="cpu")
-    return out / "model_outputs.json"
+    return outputs(model_or_run, instructions, out, settings, name)
 
 
 def judge(outputs: Path, reference: Path, r: LLMBenchRecipe, labels: dict, run_dir: Path | None, name: str) -> dict:
