@@ -92,7 +92,9 @@ def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
     assert "| negentropy | ampo | negentropy | 1 |" in table and "| ppo | ppo | (softmax) |" in table
     curve = json.loads((out / "curves/CartPole-v1/negentropy.json").read_text())
     assert np.asarray(curve["episode_return"]).shape == (2, 10) and curve["env_steps_per_seed"] == 2560
-    assert curve["final_return"] == pytest.approx(curve["check_final_return"])
+    ret, k = np.asarray(curve["episode_return"]), curve["final_updates"]
+    assert k == 1  # the last 10% of 10 updates
+    assert curve["final_return"] == pytest.approx(np.mean(np.nanmean(ret[:, -k:], axis=1)))
     assert (out / "figure1_CartPole-v1.png").stat().st_size > 0 and (out / "DONE").is_file()
     assert main(args) == 0  # finished: returns at once
     assert main([*args, "ampo.seeds=3"]) == 2  # another recipe into the same folder is refused

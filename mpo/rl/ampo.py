@@ -133,15 +133,27 @@ def make_env(name: str):
     except ImportError as e:
         raise ConfigError(f"AMPO needs gymnax ({e}); install the pinned environment (requirements/lock.txt: "
                           f"gymnax==1.0.1)") from None
-    try:
-        env, params = gymnax.make(name)
-    except (ValueError, KeyError):
-        from ..errors import nearest
-
-        known = list(gymnax.registered_envs)
-        raise ConfigError(f"env: {name!r} is not a gymnax environment.{nearest(name, known)} "
-                          f"Classic control: CartPole-v1, Acrobot-v1; MinAtar: Breakout-MinAtar, ...") from None
+    why = env_problem(name)
+    if why:
+        raise ConfigError(f"env: {why}")
+    env, params = gymnax.make(name)
     return LegacyStepAPIWrapper(LogWrapper(env)), params
+
+
+def env_problem(name: str) -> str | None:
+    """Why ``name`` is not a gymnax environment id (naming the nearest), or None; None without gymnax too
+    (``make_env`` then says what to install)."""
+    try:
+        import gymnax
+    except ImportError:
+        return None
+    known = list(gymnax.registered_envs)
+    if name in known:
+        return None
+    from ..errors import nearest
+
+    return (f"{name!r} is not a gymnax environment.{nearest(name, known)} Classic control: CartPole-v1, "
+            f"Acrobot-v1; MinAtar: Breakout-MinAtar, ...")
 
 
 def networks(n_actions: int, hidden: int, obs_rank: int):
@@ -301,13 +313,20 @@ def run_seeds(cfg: AMPOConfig, seeds: int, seed: int = 0) -> dict:
     return {k: np.asarray(v) for k, v in out.items()}
 
 
-def final_return(curves, last: float = 0.1) -> float:
-    """Mean episode return over the last ``last`` fraction of updates (NaN-aware), per seed then mean."""
+def final_returns(curves, last: float = 0.1):
+    """Per seed, the mean episode return over the last ``last`` fraction of updates (NaN-aware)."""
     import numpy as np
 
     r = np.asarray(curves["episode_return"])
     k = max(1, int(math.ceil(last * r.shape[-1])))
-    return float(np.nanmean(np.nanmean(r[..., -k:], axis=-1)))
+    return np.nanmean(r[..., -k:], axis=-1)
 
 
-__all__ = ["AMPOConfig", "make_train", "run_seeds", "final_return", "make_env"]
+def final_return(curves, last: float = 0.1) -> float:
+    """``final_returns`` averaged over the seeds."""
+    import numpy as np
+
+    return float(np.nanmean(final_returns(curves, last)))
+
+
+__all__ = ["AMPOConfig", "make_train", "run_seeds", "final_return", "final_returns", "make_env", "env_problem"]

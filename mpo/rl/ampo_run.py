@@ -45,22 +45,21 @@ def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
     """All seeds of one (environment, row): curves, final return, wall time and throughput."""
     import numpy as np
 
-    from .ampo import final_return, run_seeds
+    from .ampo import final_returns, run_seeds
 
     cfg = config_of(recipe, env, row)
     start = time.perf_counter()
     curves = run_seeds(cfg, recipe.ampo.seeds, seed)
     seconds = time.perf_counter() - start
     ret = np.asarray(curves["episode_return"])
-    k = max(1, int(math.ceil(recipe.ampo.final_fraction * ret.shape[1])))
-    per_seed = np.nanmean(ret[:, -k:], axis=1)
+    per_seed = final_returns(curves, recipe.ampo.final_fraction)
     mean, se = mean_se(per_seed)
     steps = cfg.num_updates * cfg.num_envs * cfg.num_steps
     return {"env": env, "row": row.name, "loss": row.loss, "mirror_map": row.mirror_map, "eta": row.eta,
             "eta_growth": row.eta_growth, "seeds": recipe.ampo.seeds, "config": json_safe(vars(cfg)),
             "env_steps_per_seed": steps, "seconds": seconds, "env_steps_per_second": steps * recipe.ampo.seeds / seconds,
             "final_return": mean, "final_return_se": se, "final_return_per_seed": per_seed.tolist(),
-            "final_updates": k, "check_final_return": final_return(curves, recipe.ampo.final_fraction),
+            "final_updates": max(1, int(math.ceil(recipe.ampo.final_fraction * ret.shape[1]))),
             "episode_return": ret.tolist(), "episodes": np.asarray(curves["episodes"]).tolist()}
 
 

@@ -205,7 +205,7 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
     """method: ampo: no dnpg sections; every row's AMPOConfig builds for every environment name."""
     from mpo.errors import ConfigError, nearest
 
-    from .ampo import AMPOConfig
+    from .ampo import AMPOConfig, env_problem
 
     for key in ("network", "algorithm", "checks"):
         if data.get(key) is not None:
@@ -219,10 +219,9 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
         raise fail(source, "ampo.final_fraction", f"expected a number in (0, 1], got {a.final_fraction}")
     keys = [f.name for f in dataclasses.fields(AMPOConfig)]
     for i, env in enumerate(a.envs):
-        known = gymnax_envs()
-        if known is not None and env not in known:
-            raise fail(source, f"ampo.envs.{i}", f"{env!r} is not a gymnax environment.{nearest(env, known)} "
-                                                 f"Classic control: CartPole-v1, Acrobot-v1; MinAtar: Breakout-MinAtar, ...")
+        why = env_problem(env)
+        if why:
+            raise fail(source, f"ampo.envs.{i}", why)
     names = [row.name for row in a.rows]
     for i, row in enumerate(a.rows):
         check_folder_name(row.name, source, f"ampo.rows.{i}.name")
@@ -240,15 +239,6 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
             except ConfigError as e:
                 raise fail(source, f"ampo.rows.{i}", str(e)) from None
     return dataclasses.replace(r, ampo=a)
-
-
-def gymnax_envs() -> list[str] | None:
-    """gymnax's registered environment names (None without gymnax: the run then says what to install)."""
-    try:
-        import gymnax
-    except ImportError:
-        return None
-    return list(gymnax.registered_envs)
 
 
 def n_agents(n: NetworkSpec) -> int:
