@@ -6,6 +6,18 @@ import pytest
 import mpo
 
 
+def pytest_configure(config):
+    """Pin XLA:CPU's instruction set and threads before any test starts JAX, as every `mpo` command does
+    (``bench_mujoco.offline.pin_xla_cpu``): runs inside the test process then compute what the commands
+    a test starts as subprocesses compute, on AVX-512 hosts too (unpinned, they differ in the last bits,
+    and a search amplifies that)."""
+    try:
+        from bench_mujoco.offline import pin_xla_cpu
+    except ImportError:
+        return
+    pin_xla_cpu()
+
+
 def random_batch(seed=0, size=16, low=-40.0, high=-0.05, progress=0.37):
     rng = np.random.default_rng(seed)
     lw, ll, rw, rl = (rng.uniform(low, high, size) for _ in range(4))
