@@ -257,7 +257,7 @@ def _search(r: DiscoverRecipe, space, fitness, search_dir: Path):
         save_objective(space.objective(mean), search_dir / "objectives" / f"gen_{g:04d}.json")
         plot_fitness_safe(search_dir.parent, r.name)
 
-    return es.search(fitness, space.x0, r.strategy.spec(), r.generations, seed=r.seed, folder=search_dir,
+    return es.search(fitness, space.x0, r.strategy, r.generations, seed=r.seed, folder=search_dir,
                      on_generation=on_generation)
 
 

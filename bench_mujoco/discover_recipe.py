@@ -55,24 +55,6 @@ class SearchSpec:
 
 
 @dataclass
-class StrategySection:
-    """The evolution strategy (``mpo.es``); the defaults are Table 7's."""
-
-    name: Literal["open_es", "snes", "sep_cma_es"] = "open_es"
-    population: int = 256  # members per generation; Open-ES: 128 antithetic pairs
-    sigma: float = 0.03
-    sigma_decay: float = 0.999
-    learning_rate: float = 0.02
-    shaping: Literal["centered_rank", "pair_rank"] = "centered_rank"  # Open-ES's fitness shaping
-
-    def spec(self) -> StrategySpec:
-        return StrategySpec(self.name, self.population, self.sigma, self.sigma_decay, self.learning_rate, self.shaping)
-
-    def __post_init__(self):
-        self.spec()  # the strategy's own checks
-
-
-@dataclass
 class ComparisonSpec:
     """The honest result: the found objective retrained with fresh agent seeds and evaluation starts,
     beside ``baselines``, on ``settings`` (default: the search's), as a bench run (Table 1's layout)."""
@@ -99,7 +81,7 @@ class DiscoverRecipe:
     dataset: TrajectoryDataSpec = field(default_factory=TrajectoryDataSpec)
     setting: SettingSpec
     search: SearchSpec = field(default_factory=SearchSpec)
-    strategy: StrategySection = field(default_factory=StrategySection)
+    strategy: StrategySpec = field(default_factory=StrategySpec)  # mpo.es; the defaults are Table 7's
     generations: int = 256
     training: InnerRunSpec = field(default_factory=InnerRunSpec)
     fitness: EpisodesSpec = field(default_factory=EpisodesSpec)
