@@ -2,6 +2,7 @@
 negentropy/l2 initialisations against pmd_jax.run_pmd, vmap over thetas, and an ES smoke run."""
 
 import json
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -91,3 +92,68 @@ def test_es_smoke_run(grids, tmp_path):
     lines = (tmp_path / "generations.jsonl").read_text().splitlines()
     assert len(lines) == 3 and all(json.loads(line)["non_finite"] == 0 for line in lines)
     assert res.mean.shape == (lm.n_params(),)
+
+
+# -- the front end: mpo rl with method: pmd_search ---------------------------------------------------------
+
+PMD_SMOKE = Path(__file__).resolve().parents[1] / "recipes/rl/pmd_search_smoke.yaml"
+
+
+def test_learned_map_files_round_trip_and_bad_ones_name_themselves(tmp_path):
+    from mpo.errors import ConfigError
+
+    th = lm.theta0("l2", hidden=3)
+    lm.save_theta(tmp_path / "m.json", th, learned_on="test")
+    np.testing.assert_array_equal(lm.load_theta(tmp_path / "m.json"), th)
+    (tmp_path / "bad.json").write_text(json.dumps({"format": lm.FORMAT, "theta": [1.0, 2.0, None, 0, 0, 0]}))
+    for path, message in [(tmp_path / "none.json", "not found"), (tmp_path / "bad.json", "finite numbers")]:
+        with pytest.raises(ConfigError, match=message):
+            lm.load_theta(path)
+
+
+@pytest.mark.slow
+def test_mpo_rl_pmd_search_writes_the_tables_maps_and_resumes(tmp_path, capsys):
+    from mpo.cli import main
+
+    out = tmp_path / "run"
+    args = ["rl", str(PMD_SMOKE), f"output_dir={out}"]
+    assert main(args) == 0
+    table = (out / "table.md").read_text()
+    for row in ("| learned |", "| negentropy |", "| l2 |", "| V* |", "| eta 0.1 | eta 1 |"):
+        assert row in table, row
+    held = json.loads((out / "values/held-out.json").read_text())
+    learned = np.asarray(held["runs"][0]["values"])
+    assert held["runs"][0]["map"] == "learned" and learned.shape == (3, 9)  # 3 configurations, T + 1 values
+    # the evaluation is the saved map's: rerun it by hand from the file
+    theta = lm.load_theta(out / "search/map.json")
+    fam = [tabular_model(random_config(s, shape=(3, 3), n_objects=1, n_walls=1)) for s in (100, 101, 102)]
+    np.testing.assert_allclose(lm.run_learned(theta, fam, np.full(8, 0.1)), learned, rtol=1e-12)
+    assert np.all(learned[:, -1] <= np.asarray(held["v_star"]) + 1e-9)
+    for png in ("values.png", "map.png", "search/fitness.png"):
+        assert (out / png).stat().st_size > 0
+    assert main(args) == 0 and main([*args, "pmd.eta=0.2"]) == 2  # done; another recipe is refused
+    assert "eta" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("override, message", [
+    ("pmd.named=[dens]", "pmd.named.0: unknown configuration 'dens'"),
+    ("pmd.test.first_seed=2", "overlap the training seeds"),
+    ("pmd.train.n_walls=9", "no room for"),
+    ("pmd.baselines=[l3]", "pmd.baselines.0: unknown omega-potential"),
+    ("pmd.baseline_etas=[0]", "pmd.baseline_etas.0: expected a number > 0"),
+    ("pmd.strategy.shaping=pair_rank pmd.strategy.name=snes", "pair_rank"),
+    ("pmd.init=uniform", "pmd.init"),
+    ("ampo.seeds=2", "ampo: only read with method: ampo or ampo_search"),
+])
+def test_bad_pmd_search_recipes_are_refused_before_work(override, message, capsys):
+    from mpo.cli import main
+
+    assert main(["rl", str(PMD_SMOKE), *override.split(), "--dry-run"]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_every_pmd_search_recipe_validates():
+    from mpo.cli import main
+
+    for path in sorted(PMD_SMOKE.parent.glob("pmd_search_*.yaml")):
+        assert main(["validate", str(path)]) == 0, path

@@ -48,7 +48,7 @@ from ..errors import ConfigError
 class AMPOConfig:
     env: str = "CartPole-v1"
     loss: Literal["ampo", "ppo"] = "ampo"
-    mirror_map: Any = "negentropy"       # an omega-potential: a name or {name: tsallis, q: 1.5} (ampo only)
+    mirror_map: Any = "negentropy"       # an omega-potential: a name, {name: tsallis, q: 1.5} or {file: map.json} (ampo only)
     eta: float = 1.0                     # the actor's step size eta_0
     eta_growth: float = 1.0              # eta_t = eta * eta_growth^t (1: constant)
     total_timesteps: int = 500_000
@@ -181,11 +181,14 @@ def networks(n_actions: int, hidden: int, obs_rank: int):
 
 
 def make_train(cfg: AMPOConfig):
-    """``train(key) -> {"episode_return": (num_updates,), "eta": (num_updates,), ...}``, jit- and vmap-able."""
+    """``train(key, psi=None) -> {"episode_return": (num_updates,), "eta": (num_updates,), ...}``, jit- and
+    vmap-able; ``psi`` replaces a piecewise-linear map's widths (``mpo.rl.piecewise_map``), e.g. one
+    member of a searched population per vmapped call."""
     import jax
     import jax.numpy as jnp
     import optax
 
+    from .piecewise_map import PiecewiseLinearPotential
     from .projections import project
 
     env, env_params = make_env(cfg.env)
@@ -196,7 +199,7 @@ def make_train(cfg: AMPOConfig):
     batch = cfg.num_envs * cfg.num_steps
     minibatch = batch // cfg.num_minibatches
 
-    def policy(f, eta):
+    def policy(f, eta, pot):
         if cfg.loss == "ppo":
             logp = jax.nn.log_softmax(f)
             return logp, jnp.zeros(f.shape[:-1], f.dtype)
@@ -209,7 +212,10 @@ def make_train(cfg: AMPOConfig):
 
     tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optax.adam(schedule, eps=1e-5))
 
-    def train(key):
+    def train(key, psi=None):
+        # A piecewise-linear map's widths may come in as an argument (traced: a member of a population).
+        map_t = PiecewiseLinearPotential(jnp.asarray(pot.psi if psi is None else psi, jnp.float32)) \
+            if isinstance(pot, PiecewiseLinearPotential) else pot
         key, k_net, k_env = jax.random.split(key, 3)
         obs0, _ = env.reset(k_env, env_params)
         params = net.init(k_net, obs0)
@@ -226,7 +232,7 @@ def make_train(cfg: AMPOConfig):
                 env_state, obs, key = c
                 key, k_act, k_step = jax.random.split(key, 3)
                 f, value = net.apply(params, obs)
-                log_pi, lam = policy(f, eta_roll)
+                log_pi, lam = policy(f, eta_roll, map_t)
                 action = jax.random.categorical(k_act, log_pi)
                 take = lambda v: jnp.take_along_axis(v, action[:, None], axis=-1)[:, 0]  # noqa: E731
                 obs2, env_state, reward, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(

@@ -64,28 +64,35 @@ def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
 
 
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
-    from tqdm import tqdm
-
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     if not folder.start(dump_yaml(r), kind="rl-ampo", recipe=source, seed=r.seed):
         log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
         return folder.path
-    pairs = [(env, row) for env in r.ampo.envs for row in r.ampo.rows]
+    results = evaluate(folder, r, r.ampo.envs, r.ampo.rows, r.seed)
+    write_text_atomic(folder.path / "table.md", table(r, results))
+    plot_curves(folder.path, r, results)
+    folder.write_json("run.json", run_info(kind="rl-ampo", recipe=source, seed=r.seed, status="done"))
+    folder.finish(pairs=len(results))
+    return folder.path
+
+
+def evaluate(folder: RunFolder, r: RLRecipe, envs, rows, seed: int) -> list[dict]:
+    """Every (environment, row), all seeds at once, one file each under curves/; files already there
+    are read back (resume)."""
+    from tqdm import tqdm
+
+    pairs = [(env, row) for env in envs for row in rows]
     results = []
     bar = tqdm(pairs, desc="ampo: (env, row), all seeds at once", unit="run")
     for env, row in bar:
         bar.set_postfix_str(f"{env} / {row.name}")
         path = folder.path / "curves" / env / f"{row.name}.json"
         if not path.exists():
-            folder.write_json(str(path.relative_to(folder.path)), json_safe(run_pair(r, env, row, r.seed)))
+            folder.write_json(str(path.relative_to(folder.path)), json_safe(run_pair(r, env, row, seed)))
         results.append(json.loads(path.read_text()))
     bar.close()
-    write_text_atomic(folder.path / "table.md", table(r, results))
-    plot_curves(folder.path, r, results)
-    folder.write_json("run.json", run_info(kind="rl-ampo", recipe=source, seed=r.seed, status="done"))
-    folder.finish(pairs=len(pairs))
-    return folder.path
+    return results
 
 
 def table(r: RLRecipe, results: list[dict]) -> str:
@@ -129,7 +136,11 @@ def best_window(result: dict, fraction: float) -> float:
 
 
 def map_name(spec) -> str:
-    """``tsallis(q=1.5)`` for {name: tsallis, q: 1.5}; a name as it is."""
+    """``tsallis(q=1.5)`` for {name: tsallis, q: 1.5}; ``phi_psi (CartPole-v1/map.json)`` for a map file;
+    a name as it is."""
+    if isinstance(spec, dict) and "file" in spec:
+        f = Path(spec["file"])
+        return f"phi_psi ({f.parent.name}/{f.name})"
     if isinstance(spec, dict):
         params = ", ".join(f"{k}={v:g}" if isinstance(v, (int, float)) else f"{k}={v}"
                            for k, v in spec.items() if k != "name")

@@ -290,23 +290,27 @@ def potential(name: str = "negentropy", **params) -> OmegaPotential:
 
 def as_potential(spec) -> OmegaPotential:
     """An ``OmegaPotential`` from itself, a name, a ``MirrorMap`` or a dict ``{"name": ..., **params}``."""
-    if isinstance(spec, OmegaPotential):
+    from .piecewise_map import NAME as PIECEWISE, PiecewiseLinearPotential, from_spec
+
+    if isinstance(spec, (OmegaPotential, PiecewiseLinearPotential)):
         return spec
     if isinstance(spec, MirrorMap):
         return OmegaPotential(spec)
-    if isinstance(spec, str):
+    if isinstance(spec, str) and spec != PIECEWISE:
         return potential(spec)
+    if isinstance(spec, str) or (isinstance(spec, Mapping) and (spec.get("name") == PIECEWISE or "file" in spec)):
+        return from_spec({"name": spec} if isinstance(spec, str) else spec)  # chapter 4's learned class
     if isinstance(spec, Mapping) and "name" in spec:
         d = dict(spec)
         return potential(d.pop("name"), **d)
     raise ConfigError(
         f"cannot read an omega-potential from {spec!r}; pass a name such as 'l2', a dict such as "
-        "{'name': 'tsallis', 'q': 1.5}, or mpo.rl.projections.potential(...)"
+        "{'name': 'tsallis', 'q': 1.5} or {'file': 'map.json'}, or mpo.rl.projections.potential(...)"
     )
 
 
 def list_potentials() -> list[str]:
-    return list(ALIASES) + list(MAPS)
+    return list(ALIASES) + list(MAPS) + ["piecewise_linear"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -430,7 +434,7 @@ def project_bisection(x, pot, n_iter: int | None = None) -> Projection:
         raise ConfigError(f"n_iter must be an integer >= 0 (number of halvings), got {n_iter!r}")
 
     if x.shape[-1] == 1:  # one action: pi = 1, lambda = phi^-1(1) - x (+inf for tanh and logit)
-        lam = float(pot.phi_inv_at(1.0)) - x[..., 0]
+        lam = xp.asarray(pot.phi_inv_at(1.0), dtype=x.dtype) - x[..., 0]
         return Projection(xp.ones_like(x), xp.zeros_like(x), lam)
 
     def total(lam):

@@ -4,6 +4,12 @@
 the checks to run (``checks``; a check set to null is skipped).
 ``method: ampo`` (chapter 3): AMPO and PPO on gymnax environments (``ampo``: environments, seeds, the
 rows of the table, each a loss, a mirror map and step sizes, and ``mpo.rl.ampo.AMPOConfig`` settings).
+``method: ampo_search`` (chapter 4): the piecewise-linear map phi_psi searched by an evolution strategy on
+each environment of ``search.envs``, then every found map evaluated with fresh seeds beside the
+``ampo.rows`` baselines on every ``ampo.envs`` (Table 1's layout).
+``method: pmd_search`` (chapter 4, tabular): the mirror map of exact-Q PMD learned by OpenAI-ES on a
+family of random Grid-Worlds (``pmd``), evaluated on held-out ones and on Oh et al.'s named
+configurations beside the negative entropy and l2.
 ``recipe_from_dict(data, source)`` (what ``mpo validate`` and ``mpo rl`` call, through
 ``mpo.recipe.load``) returns a validated :class:`RLRecipe` or raises ``ConfigError`` naming the file,
 the key path and the fix. docs/rl.md lists every key.
@@ -15,6 +21,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
+from mpo.es import StrategySpec
 from mpo.recipe import build, check_folder_name, fail
 
 from .networked import MAX_EXACT_ENTRIES
@@ -104,11 +111,77 @@ class AMPOSpec:
     final_fraction: float = 0.1  # the table's return: the mean over this last fraction of the updates
 
 
+@dataclass(frozen=True)
+class MapStrategySpec(StrategySpec):
+    """The evolution strategy of a map search (``mpo.es``); the defaults are Table 4's sep-CMA-ES."""
+
+    name: Literal["open_es", "snes", "sep_cma_es"] = "sep_cma_es"
+    population: int = 128
+    sigma: float = 2.0  # in the search's coordinates, log psi (the thesis does not say what its are)
+
+
+@dataclass
+class MapSearchSpec:
+    """Chapter 4's search over phi_psi for AMPO (``mpo.rl.ampo_search``): one search per environment."""
+
+    envs: list[str] = field(default_factory=lambda: ["CartPole-v1"])  # Table 1's rows: "learned on <env>"
+    pieces: int = 16  # n, the number of linear pieces of phi_psi
+    scale: float = 1.0  # the start: psi proportional to (3 log 10, log 2, log 3/2, ...), times this
+    eta: float = 0.9  # AMPO's step size in the search and in the learned rows (Table 3)
+    strategy: MapStrategySpec = field(default_factory=MapStrategySpec)
+    generations: int = 600
+    seeds_per_member: int = 1  # training runs per member; all members of a generation share their seeds
+    settings: dict[str, Any] = field(default_factory=dict)  # AMPOConfig keys over ampo.settings, search only
+
+
+@dataclass(frozen=True)
+class PMDStrategySpec(StrategySpec):
+    """The evolution strategy of the Grid-World search; the defaults are Table 4's OpenAI-ES with chapter
+    4's per-pair rank transform."""
+
+    name: Literal["open_es", "snes", "sep_cma_es"] = "open_es"
+    population: int = 512
+    sigma: float = 0.5
+    sigma_decay: float = 0.995
+    learning_rate: float = 0.01
+    shaping: Literal["centered_rank", "pair_rank"] = "pair_rank"
+
+
+@dataclass
+class GridFamilySpec:
+    """Configurations ``random_config(first_seed .. first_seed + count - 1, shape, n_objects, n_walls)``."""
+
+    count: int = 64
+    first_seed: int = 0
+    shape: list[int] = field(default_factory=lambda: [5, 5])
+    n_objects: int = 2
+    n_walls: int = 6
+
+
+@dataclass
+class PMDSearchSpec:
+    """Chapter 4's Grid-World search (``mpo.rl.pmd_search``): phi_theta for exact-Q tabular PMD."""
+
+    train: GridFamilySpec = field(default_factory=GridFamilySpec)
+    test: GridFamilySpec = field(default_factory=lambda: GridFamilySpec(count=16, first_seed=1000))
+    named: list[str] = field(default_factory=list)  # held-out Oh et al. configurations: dense, sparse, long, ...
+    gamma: float = 0.99
+    iterations: int = 128  # PMD iterations T per run (Table 2: 128)
+    eta: float = 0.1  # PMD's step size in the search and for every map in the main table (Table 2)
+    init: Literal["negentropy", "l2"] = "negentropy"  # the search's start
+    hidden: int = 12  # hidden units of phi_theta
+    objective: Literal["final", "mean"] = "final"  # fitness: mu . V^T, or the mean over t = 0 .. T
+    strategy: PMDStrategySpec = field(default_factory=PMDStrategySpec)
+    generations: int = 512
+    baselines: list[Any] = field(default_factory=lambda: ["negentropy", "l2"])  # omega-potentials
+    baseline_etas: list[float] = field(default_factory=list)  # the baselines also at these steps (held-out random)
+
+
 @dataclass
 class RLRecipe:
     kind: Literal["rl"]
     name: str
-    method: Literal["dnpg", "ampo"] = "dnpg"
+    method: Literal["dnpg", "ampo", "ampo_search", "pmd_search"] = "dnpg"
     description: str = ""
     seed: int = 0
     output_dir: str | None = None  # default runs/rl/<name>
@@ -116,8 +189,12 @@ class RLRecipe:
     network: NetworkSpec | None = None
     algorithm: AlgorithmSpec | None = None
     checks: ChecksSpec | None = None
-    # method: ampo (null: the defaults)
+    # method: ampo and ampo_search (null: the defaults)
     ampo: AMPOSpec | None = None
+    # method: ampo_search (null: the defaults)
+    search: MapSearchSpec | None = None
+    # method: pmd_search (null: the defaults)
+    pmd: PMDSearchSpec | None = None
 
 
 def exact_entries(n_agents: int, n_states: int, n_actions: int) -> int:
@@ -128,10 +205,16 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> RLRecipe:
     """The validated recipe, or a ConfigError naming file, key path, what was expected and the fix."""
     r = build(RLRecipe, data, source)  # types, unknown keys, and no NaN or infinity anywhere
     check_folder_name(r.name, source, "name")
-    if r.method == "ampo":
-        return _check_ampo(r, data, source)
-    if data.get("ampo") is not None:
-        raise fail(source, "ampo", "only read with method: ampo; remove it or set method: ampo")
+    sections = {"network": "dnpg", "algorithm": "dnpg", "checks": "dnpg", "ampo": "ampo or ampo_search",
+                "search": "ampo_search", "pmd": "pmd_search"}
+    for key, methods in sections.items():
+        if r.method not in methods.split(" or "):
+            _absent(r, data, source, key, methods)
+    if r.method in ("ampo", "ampo_search"):
+        r = _check_ampo(r, data, source)
+        return _check_search(r, source) if r.method == "ampo_search" else r
+    if r.method == "pmd_search":
+        return _check_pmd(r, source)
     r = dataclasses.replace(r, network=r.network or NetworkSpec(), algorithm=r.algorithm or AlgorithmSpec(),
                             checks=r.checks or ChecksSpec())
     n, a, c = r.network, r.algorithm, r.checks
@@ -207,9 +290,6 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
 
     from .ampo import AMPOConfig, env_problem
 
-    for key in ("network", "algorithm", "checks"):
-        if data.get(key) is not None:
-            raise fail(source, key, "only read with method: dnpg; remove it for method: ampo")
     a = r.ampo if r.ampo is not None else AMPOSpec()
     if a.seeds < 1:
         raise fail(source, "ampo.seeds", f"expected a positive integer, got {a.seeds}")
@@ -239,6 +319,106 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
             except ConfigError as e:
                 raise fail(source, f"ampo.rows.{i}", str(e)) from None
     return dataclasses.replace(r, ampo=a)
+
+
+def _absent(r: RLRecipe, data: Mapping, source: str, key: str, methods: str) -> RLRecipe:
+    if data.get(key) is not None:
+        raise fail(source, key, f"only read with method: {methods}; remove it for method: {r.method}")
+    return r
+
+
+def _check_search(r: RLRecipe, source: str) -> RLRecipe:
+    """method: ampo_search: the search's environments, sizes and inner-run settings build an AMPOConfig."""
+    from mpo.errors import ConfigError, nearest
+
+    from .ampo import AMPOConfig, env_problem
+
+    s = r.search if r.search is not None else MapSearchSpec()
+    if not s.envs:
+        raise fail(source, "search.envs", "expected at least one environment to learn a map on")
+    for i, env in enumerate(s.envs):
+        why = env_problem(env)
+        if why:
+            raise fail(source, f"search.envs.{i}", why)
+        if s.envs.index(env) != i:
+            raise fail(source, f"search.envs.{i}", f"{env} is named twice")
+    _positive(source, {"search.pieces": (s.pieces, 2), "search.generations": (s.generations, 1),
+                       "search.seeds_per_member": (s.seeds_per_member, 1)})
+    for where, x in (("search.scale", s.scale), ("search.eta", s.eta)):
+        if not x > 0:
+            raise fail(source, where, f"expected a number > 0, got {x}")
+    keys = [f.name for f in dataclasses.fields(AMPOConfig)]
+    for k in s.settings:
+        if k not in keys or k in ("env", "loss", "mirror_map", "eta", "eta_growth"):
+            raise fail(source, f"search.settings.{k}", f"not an AMPOConfig setting (the search sets loss, mirror_map "
+                                                       f"and eta itself).{nearest(k, keys)}")
+    rows = {row.name for row in r.ampo.rows}
+    for i, env in enumerate(s.envs):
+        if learned_row_name(env) in rows:
+            raise fail(source, f"search.envs.{i}", f"the learned map's row {learned_row_name(env)!r} is also an "
+                                                   f"ampo.rows name; rename that row")
+        try:
+            search_config(r.ampo, s, env)
+        except ConfigError as e:
+            raise fail(source, "search.settings", str(e)) from None
+    return dataclasses.replace(r, search=s)
+
+
+def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
+    """method: pmd_search: the families draw, the named configurations exist, the baselines are maps."""
+    from mpo.errors import ConfigError, nearest
+
+    from .gridworld import OH_CONFIGS, random_config
+    from .projections import as_potential
+
+    p = r.pmd if r.pmd is not None else PMDSearchSpec()
+    for fam in ("train", "test"):
+        g = getattr(p, fam)
+        if len(g.shape) != 2:
+            raise fail(source, f"pmd.{fam}.shape", f"expected [rows, cols], got {g.shape}")
+        _positive(source, {f"pmd.{fam}.count": (g.count, 1), f"pmd.{fam}.shape.0": (g.shape[0], 1),
+                           f"pmd.{fam}.shape.1": (g.shape[1], 1), f"pmd.{fam}.n_objects": (g.n_objects, 0),
+                           f"pmd.{fam}.n_walls": (g.n_walls, 0), f"pmd.{fam}.first_seed": (g.first_seed, 0)})
+        try:
+            random_config(g.first_seed, shape=tuple(g.shape), n_objects=g.n_objects, n_walls=g.n_walls, gamma=p.gamma)
+        except ConfigError as e:
+            raise fail(source, f"pmd.{fam}", str(e)) from None
+    tr, te = p.train, p.test
+    if (tr.shape, tr.n_objects, tr.n_walls) == (te.shape, te.n_objects, te.n_walls) and \
+            max(tr.first_seed, te.first_seed) < min(tr.first_seed + tr.count, te.first_seed + te.count):
+        raise fail(source, "pmd.test.first_seed", f"the held-out seeds {te.first_seed}..{te.first_seed + te.count - 1} "
+                                                  f"overlap the training seeds {tr.first_seed}..{tr.first_seed + tr.count - 1}")
+    for i, name in enumerate(p.named):
+        if name not in OH_CONFIGS:
+            raise fail(source, f"pmd.named.{i}", f"unknown configuration {name!r}; known: {', '.join(OH_CONFIGS)}."
+                                                 f"{nearest(str(name), list(OH_CONFIGS))}")
+    if not 0.0 < p.gamma < 1.0:
+        raise fail(source, "pmd.gamma", f"expected a number in (0, 1), got {p.gamma}")
+    _positive(source, {"pmd.iterations": (p.iterations, 1), "pmd.hidden": (p.hidden, 0),
+                       "pmd.generations": (p.generations, 1)})
+    for where, x in [("pmd.eta", p.eta)] + [(f"pmd.baseline_etas.{i}", x) for i, x in enumerate(p.baseline_etas)]:
+        if not x > 0:
+            raise fail(source, where, f"expected a number > 0, got {x}")
+    for i, b in enumerate(p.baselines):
+        try:
+            as_potential(b)
+        except ConfigError as e:
+            raise fail(source, f"pmd.baselines.{i}", str(e)) from None
+    return dataclasses.replace(r, pmd=p)
+
+
+def learned_row_name(env: str) -> str:
+    """The evaluation's row for the map learned on ``env`` (Table 1: "learned on <env>")."""
+    return f"learned-{env}"
+
+
+def search_config(a: AMPOSpec, s: MapSearchSpec, env: str):
+    """The AMPOConfig of the search's inner runs on ``env``: ampo.settings, then search.settings, with
+    the thesis's start map (its widths are replaced by each member's)."""
+    from .ampo import AMPOConfig
+
+    return AMPOConfig(env=env, mirror_map={"name": "piecewise_linear", "pieces": s.pieces, "scale": s.scale},
+                      eta=s.eta, **{**a.settings, **s.settings})
 
 
 def n_agents(n: NetworkSpec) -> int:
@@ -271,7 +451,7 @@ def resolved(r: RLRecipe, source: str | None = None) -> RLRecipe:
     """Defaults spelled out: the output folder and the network's seed (``source`` is not needed: the
     name is required)."""
     out = r.output_dir or f"runs/rl/{r.name}"
-    if r.method == "ampo":
+    if r.method != "dnpg":
         return dataclasses.replace(r, output_dir=out)
     net = dataclasses.replace(r.network, seed=r.seed if r.network.seed is None else r.network.seed)
     return dataclasses.replace(r, output_dir=out, network=net)

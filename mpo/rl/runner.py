@@ -54,11 +54,20 @@ def make_network(n: NetworkSpec, n_agents_override: int | None = None, kappa: fl
 
 
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
-    """Run every check the recipe names; returns the run folder. ``method: ampo`` runs ``ampo_run.run``."""
+    """Run every check the recipe names; returns the run folder. ``method: ampo`` runs ``ampo_run.run``,
+    ``method: ampo_search`` ``ampo_search.run``, ``method: pmd_search`` ``pmd_search.run``."""
     if recipe.method == "ampo":
         from .ampo_run import run as run_ampo
 
         return run_ampo(recipe, source)
+    if recipe.method == "ampo_search":
+        from .ampo_search import run as run_search
+
+        return run_search(recipe, source)
+    if recipe.method == "pmd_search":
+        from .pmd_search import run as run_pmd_search
+
+        return run_pmd_search(recipe, source)
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     run_dir = folder.path

@@ -1,0 +1,254 @@
+"""``mpo rl RECIPE`` for ``method: pmd_search``: chapter 4's mirror map for tabular PMD learned by OpenAI-ES
+on a family of Grid-Worlds (section 3.1, L10470-10503), then evaluated on held-out configurations
+(Figure 2's layout, L10633-10667).
+
+1. Training family: ``pmd.train.count`` random configurations (``gridworld.random_config``, one shape
+   so that they vmap together); each member of a generation runs exact-Q PMD (``learned_maps.pmd_learned``,
+   float64) with its phi_theta for ``pmd.iterations`` steps on the configuration its key draws (antithetic
+   partners share theirs), and its fitness is the value reached (``final``) or the mean value (``mean``).
+2. The strategy is ``mpo.es``'s (the driver ``mpo discover`` and ``ampo_search`` use): Open-ES with the
+   per-pair rank transform by default (Table 4), started at the negative entropy or l2.
+3. The result is not the search's best fitness (selection-biased) but the evaluation: the learned map
+   and the ``pmd.baselines`` at ``pmd.eta`` on ``pmd.test`` (held-out random configurations, mean ±
+   standard error) and on each ``pmd.named`` configuration (Oh et al.'s, larger, unseen shapes), with
+   V* beside them; the baselines again at every ``pmd.baseline_etas`` step on the held-out family,
+   because with exact Q a larger step is simply better and a learned map can learn a step size.
+
+Run folder (``output_dir``, default runs/rl/<name>):
+    resolved_recipe.yaml, run.json       the recipe as run; versions, seed, machine
+    search/generations.jsonl, es_state.npz, current_map.json, map.json, fitness.png
+    values/<column>.json                 per map: mu . V^t for t = 0 .. T on every configuration of the column
+    table.md, values.png, map.png        the tables; value curves on the held-out family; phi_theta against e^z and z
+    DONE                                 written last
+A rerun resumes (the search at its last generation, the evaluation at the first missing column).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from mpo.provenance import run_info
+from mpo.recipe import dump_yaml
+from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
+
+from .recipe import GridFamilySpec, RLRecipe, resolved
+
+log = logging.getLogger("mpo.rl")
+
+LEARNED = "learned"
+HELD_OUT = "held-out"
+
+
+def family(g: GridFamilySpec, gamma: float):
+    from .gridworld import random_config, tabular_model
+
+    return [tabular_model(random_config(s, shape=tuple(g.shape), n_objects=g.n_objects, n_walls=g.n_walls,
+                                        gamma=gamma)) for s in range(g.first_seed, g.first_seed + g.count)]
+
+
+def search(r: RLRecipe, folder: Path) -> np.ndarray:
+    """Run (or resume) the search; returns the strategy's final mean theta (also ``search/map.json``)."""
+    from mpo import es
+
+    from . import learned_maps as lm
+
+    p = r.pmd
+    etas = np.full(p.iterations, p.eta)
+    provenance = {"train": dataclasses.asdict(p.train), "gamma": p.gamma, "iterations": p.iterations, "eta": p.eta,
+                  "objective": p.objective, "strategy": dataclasses.asdict(p.strategy)}
+
+    def on_generation(g, mean, stats):
+        lm.save_theta(folder / "current_map.json", mean, generation=g + 1, **provenance)
+
+    result = es.search(lm.fitness_fn(family(p.train, p.gamma), etas, objective=p.objective),
+                       lm.theta0(p.init, p.hidden), p.strategy, p.generations, seed=r.seed, folder=folder,
+                       on_generation=on_generation)
+    lm.save_theta(folder / "map.json", result.mean, generations=p.generations, **provenance)
+    plot_fitness(folder / "fitness.png", result.generations)
+    return np.asarray(result.mean, np.float64)
+
+
+def column_mdps(r: RLRecipe, column: str):
+    from .gridworld import oh_config, tabular_model
+
+    return family(r.pmd.test, r.pmd.gamma) if column == HELD_OUT else [tabular_model(oh_config(column, r.pmd.gamma))]
+
+
+def evaluate_column(r: RLRecipe, column: str, theta) -> dict:
+    """Value curves of the learned map and every baseline (at eta and every baseline eta) on one column."""
+    from . import learned_maps as lm
+    from .pmd_jax import run_pmd_batch
+    from .tabular import value_iteration
+
+    p = r.pmd
+    mdps = column_mdps(r, column)
+    etas = [p.eta] + ([e for e in p.baseline_etas if e != p.eta] if column == HELD_OUT else [])
+    out = {"column": column, "configurations": len(mdps), "v_star": [float(mdp.mu @ value_iteration(mdp)[0]) for mdp in mdps],
+           "runs": [{"map": LEARNED, "eta": p.eta, "values": lm.run_learned(theta, mdps, np.full(p.iterations, p.eta)).tolist()}]}
+    for b in p.baselines:
+        for eta in etas:
+            values = run_pmd_batch(mdps, b, np.full(p.iterations, eta)).value
+            out["runs"].append({"map": map_label(b), "eta": eta, "values": np.asarray(values).tolist()})
+    return out
+
+
+def map_label(spec) -> str:
+    from .ampo_run import map_name
+
+    return map_name(spec)
+
+
+def run(recipe: RLRecipe, source: str | None = None) -> Path:
+    from tqdm import tqdm
+
+    from . import learned_maps as lm
+
+    r = resolved(recipe)
+    folder = RunFolder(r.output_dir)
+    if not folder.start(dump_yaml(r), kind="rl-pmd-search", recipe=source, seed=r.seed):
+        log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
+        return folder.path
+    where = folder.path / "search"
+    theta = lm.load_theta(where / "map.json") if (where / "map.json").exists() else search(r, where)
+    columns = [HELD_OUT] + list(r.pmd.named)
+    results = []
+    for column in tqdm(columns, desc="pmd: evaluation columns", unit="column"):
+        path = folder.path / "values" / f"{column}.json"
+        if not path.exists():
+            folder.write_json(f"values/{column}.json", json_safe(evaluate_column(r, column, theta)))
+        results.append(json.loads(path.read_text()))
+    gens = [json.loads(x) for x in (where / "generations.jsonl").read_text().splitlines() if x.strip()]
+    write_text_atomic(folder.path / "table.md", table(r, results, gens))
+    plot_values(folder.path / "values.png", r, results[0])
+    plot_map(folder.path / "map.png", theta)
+    folder.write_json("run.json", run_info(kind="rl-pmd-search", recipe=source, seed=r.seed, status="done"))
+    folder.finish(columns=columns)
+    return folder.path
+
+
+def _cell(values: np.ndarray) -> str:
+    final = values[:, -1]
+    mean, se = mean_se(final)
+    return f"{mean:.3f}" if final.size == 1 else f"{mean:.3f} ± {se:.3f}"
+
+
+def table(r: RLRecipe, results: list[dict], gens: list[dict]) -> str:
+    p = r.pmd
+    held = results[0]
+    name = {HELD_OUT: f"held-out random ({held['configurations']}, {'x'.join(map(str, p.test.shape))})"}
+    cols = [name.get(x["column"], x["column"]) for x in results]
+    lines = [f"**{r.name}: final value mu . V^{p.iterations} of exact-Q PMD at eta {p.eta:g} from the uniform policy "
+             f"(held-out random: mean ± standard error over configurations)**", "",
+             "| map | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    maps = [x["map"] for x in held["runs"] if x["eta"] == p.eta]
+    for m in maps:
+        cells = [_cell(np.asarray(next(x for x in res["runs"] if x["map"] == m and x["eta"] == p.eta)["values"]))
+                 for res in results]
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines.append("| V* | " + " | ".join(_cell(np.asarray(res["v_star"])[:, None]) for res in results) + " |")
+    learned = np.asarray(held["runs"][0]["values"])[:, -1]
+    lines += ["", "Paired over the held-out configurations (learned minus baseline, final value):", ""]
+    for x in held["runs"][1:]:
+        if x["eta"] == p.eta:
+            d = learned - np.asarray(x["values"])[:, -1]
+            mean, se = mean_se(d)
+            lines.append(f"- {x['map']}: {mean:+.3f} ± {se:.3f}, learned higher on {int((d > 0).sum())} of {d.size}")
+    sweep = sorted({x["eta"] for x in held["runs"]})
+    if len(sweep) > 1:
+        lines += ["", f"Baselines at other step sizes ({name[HELD_OUT]}): with exact Q a larger step is better, and "
+                      "a learned map can learn a larger effective step", "",
+                  "| map | " + " | ".join(f"eta {e:g}" for e in sweep) + " |", "|---|" + "---:|" * len(sweep)]
+        for m in maps:
+            by_eta = {x["eta"]: x for x in held["runs"] if x["map"] == m}
+            lines.append(f"| {m} | " + " | ".join(_cell(np.asarray(by_eta[e]["values"])) if e in by_eta else ""
+                                                  for e in sweep) + " |")
+    s = p.strategy
+    lines += ["", f"Search: {s.name} ({s.shaping}), population {s.population}, sigma {s.sigma:g}, {len(gens)} generations "
+                  f"on {p.train.count} random {'x'.join(map(str, p.train.shape))} configurations from {p.init}; fitness "
+                  f"({p.objective}) mean {gens[0]['mean']:.3f} in the first generation, {gens[-1]['mean']:.3f} in the last; "
+                  f"{sum(g['wall_s'] for g in gens):.0f} s"]
+    return "\n".join(lines) + "\n"
+
+
+def _pyplot():
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    return plt
+
+
+def _save(plt, fig, path: Path) -> None:
+    tmp = path.with_suffix(".tmp.png")
+    fig.tight_layout()
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+
+
+def plot_fitness(path: Path, generations: list[dict]) -> None:
+    plt = _pyplot()
+    if plt is None:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    g = [x["generation"] for x in generations]
+    for key in ("best", "mean", "worst"):
+        ax.plot(g, [np.nan if x[key] is None else x[key] for x in generations], lw=1, label=key)
+    ax.set_xlabel("generation")
+    ax.set_ylabel("fitness (value of PMD)")
+    ax.legend(fontsize=7)
+    _save(plt, fig, path)
+
+
+def plot_values(path: Path, r: RLRecipe, held: dict) -> None:
+    """mu . V^t against t on the held-out family, mean ± standard error, per map at the searched eta."""
+    plt = _pyplot()
+    if plt is None:
+        return
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for x in held["runs"]:
+        if x["eta"] != r.pmd.eta:
+            continue
+        v = np.asarray(x["values"])
+        mean = v.mean(axis=0)
+        se = v.std(axis=0, ddof=1) / np.sqrt(v.shape[0]) if v.shape[0] > 1 else np.zeros_like(mean)
+        (line,) = ax.plot(np.arange(v.shape[1]), mean, lw=1.2, label=x["map"])
+        ax.fill_between(np.arange(v.shape[1]), mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)
+    ax.axhline(np.mean(held["v_star"]), color="k", ls=":", lw=1, label="V*")
+    ax.set_xlabel("PMD iteration t")
+    ax.set_ylabel("mu . V^t")
+    ax.set_title(f"held-out configurations ({held['configurations']}), eta {r.pmd.eta:g}")
+    ax.legend(fontsize=7)
+    _save(plt, fig, path)
+
+
+def plot_map(path: Path, theta) -> None:
+    """The learned phi_theta beside the negative entropy's e^z and l2's z."""
+    plt = _pyplot()
+    if plt is None:
+        return
+    import jax
+
+    from . import learned_maps as lm
+
+    z = np.linspace(-6.0, 2.0, 400)
+    with jax.enable_x64(True):
+        learned = np.asarray(lm.phi(jax.numpy.asarray(theta), jax.numpy.asarray(z)))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(z, learned, lw=1.5, label="learned phi_theta")
+    ax.plot(z, np.exp(z), "k--", lw=1, label="negative entropy: e^z")
+    ax.plot(z, z, "k:", lw=1, label="l2: z")
+    ax.set_ylim(-1.0, 4.0)
+    ax.axhline(0.0, color="grey", lw=0.5)
+    ax.set_xlabel("z")
+    ax.set_ylabel("phi(z)")
+    ax.legend(fontsize=7)
+    _save(plt, fig, path)
