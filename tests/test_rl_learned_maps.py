@@ -77,12 +77,26 @@ def test_vmap_over_thetas_equals_one_by_one(grids):
     assert np.all(np.isfinite(single))
 
 
-def test_antithetic_partners_share_the_mdp(grids):
+@pytest.mark.parametrize("noise", [0.0, 0.3])
+def test_antithetic_partners_share_the_mdp_and_the_q_errors(grids, noise):
     spec = StrategySpec("open_es", 8, shaping="pair_rank")
-    fit = lm.fitness_fn(grids, np.full(6, 0.1))
+    fit = lm.fitness_fn(grids, np.full(6, 0.1), noise=noise)
     pop = np.tile(random_thetas(4, seed=4, scale=0.3), (2, 1))  # partner i + 4 is member i
     out = fit(pop, member_keys(jax.random.key(0), spec))
     np.testing.assert_array_equal(out[:4], out[4:])
+
+
+def test_estimated_q_errors_are_the_baselines_errors_for_the_same_seed(grids):
+    """With noise, the learned map started at e^z runs exactly pmd_jax's negative-entropy PMD: the same
+    seed draws the same Q errors, so learned and baseline rows compare on equal errors."""
+    from mpo.rl.pmd_jax import run_pmd_batch
+
+    etas = np.full(6, 0.5)
+    learned = lm.run_learned(lm.theta0("negentropy"), grids, etas, noise=0.3, seed=7)
+    base = run_pmd_batch(grids, "negentropy", etas, noise=0.3, seed=7).value
+    np.testing.assert_allclose(learned, base, rtol=1e-10, atol=1e-12)
+    exact = run_pmd_batch(grids, "negentropy", etas).value
+    assert np.max(np.abs(base - exact)) > 1e-4  # the errors do change the run
 
 
 def test_es_smoke_run(grids, tmp_path):

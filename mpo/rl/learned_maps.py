@@ -53,7 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConfigError
-from .pmd_jax import evaluate, stack_mdps
+from .pmd_jax import evaluate, q_estimate, stack_mdps
 from .tabular import TabularMDP
 
 HIDDEN = 12  # hidden units (the thesis: 126 units for phi^-1, L10478-10482)
@@ -177,25 +177,31 @@ def project(theta, x, lv=None, n_iter: int = LAMBDA_ITERS):
 
 
 @partial(jax.jit, static_argnames=("n_iter",))
-def pmd_learned(theta, P, r, mu, gamma, etas, n_iter: int = LAMBDA_ITERS):
-    """Exact-Q tabular PMD under phi_theta from the uniform policy; returns mu . V^t for t = 0 .. T.
+def pmd_learned(theta, P, r, mu, gamma, etas, key=None, noise=0.0, n_iter: int = LAMBDA_ITERS):
+    """Tabular PMD under phi_theta from the uniform policy; returns mu . V^t for t = 0 .. T.
 
-    The step is ``tabular.pmd_step``'s: x = eta (Q - max_a Q) + y, pi = sigma(phi(x + lambda)),
+    The step is ``tabular.pmd_step``'s: x = eta (Qhat - max_a Qhat) + y, pi = sigma(phi(x + lambda)),
     y <- max(x + lambda, phi^-1(0)), with y^0 = phi^-1(1/|A|) (grad h of the uniform policy).
+    Qhat is the exact Q plus ``noise`` times iid U[-1, 1], drawn from ``key`` exactly as
+    ``pmd_jax.pmd_scan`` draws it (the same key gives a baseline the same errors); noise 0 is exact Q.
     theta is traced, so ``jax.vmap`` over a population (and over MDPs) works."""
     S, A = r.shape
     lv = levels(theta, A)
     pi0 = jnp.full((S, A), 1.0 / A, dtype=r.dtype)
     y0 = jnp.full((S, A), lv[1], dtype=r.dtype)
 
+    key = jax.random.key(0) if key is None else key
+
     def step(carry, eta):
-        pi, y = carry
+        pi, y, key = carry
+        key, sub = jax.random.split(key)
         V, Q = evaluate(P, r, gamma, pi)
+        Q = q_estimate(Q, sub, noise)
         x = eta * (Q - jnp.max(Q, axis=-1, keepdims=True)) + y
         pi_new, lam = project(theta, x, lv, n_iter)
-        return (pi_new, jnp.maximum(x + lam[..., None], lv[0])), mu @ V
+        return (pi_new, jnp.maximum(x + lam[..., None], lv[0]), key), mu @ V
 
-    (pi, _), values = jax.lax.scan(step, (pi0, y0), etas)
+    (pi, _, _), values = jax.lax.scan(step, (pi0, y0, key), etas)
     V, _ = evaluate(P, r, gamma, pi)
     return jnp.concatenate([values, (mu @ V)[None]])
 
@@ -204,18 +210,20 @@ def _f64(a):
     return jnp.asarray(a, dtype=jnp.float64)
 
 
-def run_learned(theta, mdps: Sequence[TabularMDP], etas) -> np.ndarray:
-    """``pmd_learned`` in float64 on each MDP (one size); returns the value curves (n_mdps, T+1)."""
+def run_learned(theta, mdps: Sequence[TabularMDP], etas, *, noise: float = 0.0, seed: int = 0) -> np.ndarray:
+    """``pmd_learned`` in float64 on each MDP (one size); returns the value curves (n_mdps, T+1). The
+    Q errors (``noise`` > 0) use ``pmd_jax.run_pmd_batch``'s keys: the same seed, the same errors."""
     P, r, mu, gamma = stack_mdps(mdps)
     with jax.enable_x64(True):
-        run = jax.vmap(pmd_learned, in_axes=(None, 0, 0, 0, 0, None))
-        return np.asarray(run(_f64(theta), _f64(P), _f64(r), _f64(mu), _f64(gamma), _f64(etas)))
+        keys = jax.random.split(jax.random.key(seed), len(mdps))
+        run = jax.vmap(pmd_learned, in_axes=(None, 0, 0, 0, 0, None, 0, None))
+        return np.asarray(run(_f64(theta), _f64(P), _f64(r), _f64(mu), _f64(gamma), _f64(etas), keys, _f64(noise)))
 
 
-def fitness_fn(mdps: Sequence[TabularMDP], etas, *, objective: str = "final"):
+def fitness_fn(mdps: Sequence[TabularMDP], etas, *, objective: str = "final", noise: float = 0.0):
     """An ``mpo.es.search`` fitness: member i runs PMD on the training MDP drawn by its key
-    (``jax.random.randint(keys[i], (), 0, len(mdps))``), so antithetic partners, which share a key,
-    share the MDP; the fitness is mu . V^T (``final``) or the mean of mu . V^t over t = 0 .. T
+    (``jax.random.randint(keys[i], (), 0, len(mdps))``) with the Q errors of the same key (``noise``),
+    so antithetic partners, which share a key, share the MDP and the errors; the fitness is mu . V^T (``final``) or the mean of mu . V^t over t = 0 .. T
     (``mean``, the area under the value curve).
 
     Not normalised per MDP: under ``shaping="pair_rank"`` a pair only contributes the sign of its
@@ -228,15 +236,16 @@ def fitness_fn(mdps: Sequence[TabularMDP], etas, *, objective: str = "final"):
     etas = np.asarray(etas, dtype=np.float64)
     reduce = (lambda v: v[-1]) if objective == "final" else (lambda v: jnp.mean(v))  # noqa: E731
 
-    def one(theta, idx, P, r, mu, gamma, etas):
-        return reduce(pmd_learned(theta, P[idx], r[idx], mu[idx], gamma[idx], etas))
+    def one(theta, key, P, r, mu, gamma, etas, noise):
+        k_mdp, k_noise = jax.random.split(key)
+        idx = jax.random.randint(k_mdp, (), 0, len(mdps))
+        return reduce(pmd_learned(theta, P[idx], r[idx], mu[idx], gamma[idx], etas, k_noise, noise))
 
-    batched = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, None, None, None)))
+    batched = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, None, None, None, None)))
 
     def fitness(population, keys):
-        idx = jax.vmap(lambda k: jax.random.randint(k, (), 0, len(mdps)))(keys)
         with jax.enable_x64(True):
-            out = batched(_f64(population), idx, _f64(P), _f64(r), _f64(mu), _f64(gamma), _f64(etas))
+            out = batched(_f64(population), keys, _f64(P), _f64(r), _f64(mu), _f64(gamma), _f64(etas), _f64(noise))
             return np.asarray(out)
 
     return fitness

@@ -64,7 +64,7 @@ def evaluate(P, r, gamma, pi):
     return V, r + gamma * jnp.einsum("sat,t->sa", P, V)
 
 
-def _q_estimate(Q, key, noise):
+def q_estimate(Q, key, noise):
     """Qhat = Q + noise * U, U iid uniform on [-1, 1] (the documented noise model)."""
     return Q + noise * jax.random.uniform(key, Q.shape, dtype=Q.dtype, minval=-1.0, maxval=1.0)
 
@@ -85,7 +85,7 @@ def pmd_scan(P, r, mu, gamma, etas, pi0, key, noise=0.0, *, potential, method: s
         pi, y, key = carry
         key, sub = jax.random.split(key)
         V, Q = evaluate(P, r, gamma, pi)
-        Q_hat = _q_estimate(Q, sub, noise)
+        Q_hat = q_estimate(Q, sub, noise)
         pi_new, y_new, _ = pmd_step(y, Q_hat, eta, pot, method=method, n_iter=n_iter)
         out = (mu @ V, jnp.max(jnp.abs(Q_hat - Q)), jnp.max(jnp.sum(jnp.abs(pi_new - pi), axis=-1)))
         return (pi_new, y_new, key), out + ((pi,) if keep_policies else ())

@@ -60,12 +60,12 @@ def search(r: RLRecipe, folder: Path) -> np.ndarray:
     p = r.pmd
     etas = np.full(p.iterations, p.eta)
     provenance = {"train": dataclasses.asdict(p.train), "gamma": p.gamma, "iterations": p.iterations, "eta": p.eta,
-                  "objective": p.objective, "strategy": dataclasses.asdict(p.strategy)}
+                  "noise": p.noise, "objective": p.objective, "strategy": dataclasses.asdict(p.strategy)}
 
     def on_generation(g, mean, stats):
         lm.save_theta(folder / "current_map.json", mean, generation=g + 1, **provenance)
 
-    result = es.search(lm.fitness_fn(family(p.train, p.gamma), etas, objective=p.objective),
+    result = es.search(lm.fitness_fn(family(p.train, p.gamma), etas, objective=p.objective, noise=p.noise),
                        lm.theta0(p.init, p.hidden), p.strategy, p.generations, seed=r.seed, folder=folder,
                        on_generation=on_generation)
     lm.save_theta(folder / "map.json", result.mean, generations=p.generations, **provenance)
@@ -80,7 +80,8 @@ def column_mdps(r: RLRecipe, column: str):
 
 
 def evaluate_column(r: RLRecipe, column: str, theta) -> dict:
-    """Value curves of the learned map and every baseline (at eta and every baseline eta) on one column."""
+    """Value curves of the learned map and every baseline (at eta and every baseline eta) on one column;
+    with ``pmd.noise``, every map meets the same Q errors (seed + 1: not the search's)."""
     from . import learned_maps as lm
     from .pmd_jax import run_pmd_batch
     from .tabular import value_iteration
@@ -89,10 +90,11 @@ def evaluate_column(r: RLRecipe, column: str, theta) -> dict:
     mdps = column_mdps(r, column)
     etas = [p.eta] + ([e for e in p.baseline_etas if e != p.eta] if column == HELD_OUT else [])
     out = {"column": column, "configurations": len(mdps), "v_star": [float(mdp.mu @ value_iteration(mdp)[0]) for mdp in mdps],
-           "runs": [{"map": LEARNED, "eta": p.eta, "values": lm.run_learned(theta, mdps, np.full(p.iterations, p.eta)).tolist()}]}
+           "runs": [{"map": LEARNED, "eta": p.eta, "values": lm.run_learned(
+               theta, mdps, np.full(p.iterations, p.eta), noise=p.noise, seed=r.seed + 1).tolist()}]}
     for b in p.baselines:
         for eta in etas:
-            values = run_pmd_batch(mdps, b, np.full(p.iterations, eta)).value
+            values = run_pmd_batch(mdps, b, np.full(p.iterations, eta), noise=p.noise, seed=r.seed + 1).value
             out["runs"].append({"map": map_label(b), "eta": eta, "values": np.asarray(values).tolist()})
     return out
 
@@ -142,7 +144,8 @@ def table(r: RLRecipe, results: list[dict], gens: list[dict]) -> str:
     held = results[0]
     name = {HELD_OUT: f"held-out random ({held['configurations']}, {'x'.join(map(str, p.test.shape))})"}
     cols = [name.get(x["column"], x["column"]) for x in results]
-    lines = [f"**{r.name}: final value mu . V^{p.iterations} of exact-Q PMD at eta {p.eta:g} from the uniform policy "
+    q = "exact-Q" if p.noise == 0 else f"estimated-Q (Q + {p.noise:g} U[-1, 1])"
+    lines = [f"**{r.name}: final value mu . V^{p.iterations} of {q} PMD at eta {p.eta:g} from the uniform policy "
              f"(held-out random: mean ± standard error over configurations)**", "",
              "| map | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
     maps = [x["map"] for x in held["runs"] if x["eta"] == p.eta]

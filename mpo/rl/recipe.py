@@ -168,6 +168,7 @@ class PMDSearchSpec:
     gamma: float = 0.99
     iterations: int = 128  # PMD iterations T per run (Table 2: 128)
     eta: float = 0.1  # PMD's step size in the search and for every map in the main table (Table 2)
+    noise: float = 0.0  # Qhat = Q + noise U[-1, 1] per state and action each iteration (0: exact Q)
     init: Literal["negentropy", "l2"] = "negentropy"  # the search's start
     hidden: int = 12  # hidden units of phi_theta
     objective: Literal["final", "mean"] = "final"  # fitness: mu . V^T, or the mean over t = 0 .. T
@@ -396,6 +397,8 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
         raise fail(source, "pmd.gamma", f"expected a number in (0, 1), got {p.gamma}")
     _positive(source, {"pmd.iterations": (p.iterations, 1), "pmd.hidden": (p.hidden, 0),
                        "pmd.generations": (p.generations, 1)})
+    if not p.noise >= 0:
+        raise fail(source, "pmd.noise", f"expected a number >= 0 (0: exact Q), got {p.noise}")
     for where, x in [("pmd.eta", p.eta)] + [(f"pmd.baseline_etas.{i}", x) for i, x in enumerate(p.baseline_etas)]:
         if not x > 0:
             raise fail(source, where, f"expected a number > 0, got {x}")
