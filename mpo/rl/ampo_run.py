@@ -149,12 +149,10 @@ def map_name(spec) -> str:
 
 
 def plot_curves(run_dir: Path, r: RLRecipe, results: list[dict]) -> list[Path]:
-    try:
-        import matplotlib
+    from .plots import pyplot, save
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = pyplot()
+    if plt is None:
         return []
     import numpy as np
 
@@ -174,11 +172,5 @@ def plot_curves(run_dir: Path, r: RLRecipe, results: list[dict]) -> list[Path]:
         ax.set_ylabel("episode return")
         ax.set_title(f"{env}: mean ± SE over {r.ampo.seeds} seeds")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        path = run_dir / f"figure1_{env}.png"
-        tmp = path.with_suffix(".tmp.png")
-        fig.savefig(tmp, dpi=120)
-        plt.close(fig)
-        tmp.replace(path)
-        written.append(path)
+        written.append(save(fig, run_dir / f"figure1_{env}.png"))
     return written

@@ -47,6 +47,7 @@ from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, json_safe, write_text_atomic
 
+from .plots import plot_fitness, pyplot, save
 from .recipe import AMPORowSpec, RLRecipe, learned_row_name, resolved, search_config
 
 log = logging.getLogger("mpo.rl")
@@ -100,7 +101,7 @@ def search_map(r: RLRecipe, env: str, folder: Path, writer: bool = True):
     psi = psi_of(np.asarray(result.mean, np.float64))
     if writer:
         save_map(folder / "map.json", psi, generations=s.generations, **provenance)
-        plot_fitness(folder / "fitness.png", env, result.generations)
+        plot_fitness(folder / "fitness.png", result.generations, f"map search on {env}", "fitness (final return)")
     return psi, result.generations
 
 
@@ -152,45 +153,10 @@ def search_table(r: RLRecipe, searches: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _pyplot():
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
-    return plt
-
-
-def _save(fig, path: Path) -> None:
-    plt = _pyplot()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
-
-
-def plot_fitness(path: Path, env: str, generations: list[dict]) -> None:
-    plt = _pyplot()
-    if plt is None:
-        return
-    g = [x["generation"] for x in generations]
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for key in ("best", "mean", "median", "worst"):
-        ax.plot(g, [float("nan") if x[key] is None else x[key] for x in generations], lw=1, label=key)
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness (final return)")
-    ax.set_title(f"map search on {env}")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    _save(fig, path)
-
-
 def plot_maps(path: Path, r: RLRecipe, run_dir: Path) -> None:
     """phi_psi of every learned map beside the start (the negative entropy's approximation) and the
     negative entropy itself (shifted to share the start's phi^-1(1)), on a log scale of probability."""
-    plt = _pyplot()
+    plt = pyplot()
     if plt is None:
         return
     import numpy as np
@@ -210,5 +176,4 @@ def plot_maps(path: Path, r: RLRecipe, run_dir: Path) -> None:
     ax.set_ylabel("phi(x)")
     ax.set_title("learned omega-potentials phi_psi")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    _save(fig, path)
+    save(fig, path)

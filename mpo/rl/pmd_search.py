@@ -36,6 +36,7 @@ from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
 
+from .plots import plot_fitness, pyplot, save
 from .recipe import GridFamilySpec, RLRecipe, resolved
 
 log = logging.getLogger("mpo.rl")
@@ -69,7 +70,7 @@ def search(r: RLRecipe, folder: Path) -> np.ndarray:
                        lm.theta0(p.init, p.hidden), p.strategy, p.generations, seed=r.seed, folder=folder,
                        on_generation=on_generation)
     lm.save_theta(folder / "map.json", result.mean, generations=p.generations, **provenance)
-    plot_fitness(folder / "fitness.png", result.generations)
+    plot_fitness(folder / "fitness.png", result.generations, "map search on Grid-World", "fitness (value of PMD)")
     return np.asarray(result.mean, np.float64)
 
 
@@ -178,42 +179,9 @@ def table(r: RLRecipe, results: list[dict], gens: list[dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _pyplot():
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        return None
-    return plt
-
-
-def _save(plt, fig, path: Path) -> None:
-    tmp = path.with_suffix(".tmp.png")
-    fig.tight_layout()
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
-
-
-def plot_fitness(path: Path, generations: list[dict]) -> None:
-    plt = _pyplot()
-    if plt is None:
-        return
-    fig, ax = plt.subplots(figsize=(6, 4))
-    g = [x["generation"] for x in generations]
-    for key in ("best", "mean", "worst"):
-        ax.plot(g, [np.nan if x[key] is None else x[key] for x in generations], lw=1, label=key)
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness (value of PMD)")
-    ax.legend(fontsize=7)
-    _save(plt, fig, path)
-
-
 def plot_values(path: Path, r: RLRecipe, held: dict) -> None:
     """mu . V^t against t on the held-out family, mean ± standard error, per map at the searched eta."""
-    plt = _pyplot()
+    plt = pyplot()
     if plt is None:
         return
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -230,12 +198,12 @@ def plot_values(path: Path, r: RLRecipe, held: dict) -> None:
     ax.set_ylabel("mu . V^t")
     ax.set_title(f"held-out configurations ({held['configurations']}), eta {r.pmd.eta:g}")
     ax.legend(fontsize=7)
-    _save(plt, fig, path)
+    save(fig, path)
 
 
 def plot_map(path: Path, theta) -> None:
     """The learned phi_theta beside the negative entropy's e^z and l2's z."""
-    plt = _pyplot()
+    plt = pyplot()
     if plt is None:
         return
     import jax
@@ -254,4 +222,4 @@ def plot_map(path: Path, theta) -> None:
     ax.set_xlabel("z")
     ax.set_ylabel("phi(z)")
     ax.legend(fontsize=7)
-    _save(plt, fig, path)
+    save(fig, path)
