@@ -109,7 +109,7 @@ def test_map_files_round_trip_and_bad_files_name_themselves(tmp_path):
     for name, text, message in [("a.json", "{not json", "not a JSON map file"),
                                 ("b.json", json.dumps({"psi": [1, 2]}), "format"),
                                 ("c.json", json.dumps({"format": "mpo.rl.piecewise_linear/1", "psi": [1, None]}),
-                                 "finite numbers > 0")]:
+                                 "not every entry is a finite number")]:
         (tmp_path / name).write_text(text)
         with pytest.raises(ConfigError, match=f"{name}.*{message}|{message}"):
             load_map(tmp_path / name)

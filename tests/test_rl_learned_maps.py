@@ -120,7 +120,7 @@ def test_learned_map_files_round_trip_and_bad_ones_name_themselves(tmp_path):
     lm.save_theta(tmp_path / "m.json", th, learned_on="test")
     np.testing.assert_array_equal(lm.load_theta(tmp_path / "m.json"), th)
     (tmp_path / "bad.json").write_text(json.dumps({"format": lm.FORMAT, "theta": [1.0, 2.0, None, 0, 0, 0]}))
-    for path, message in [(tmp_path / "none.json", "not found"), (tmp_path / "bad.json", "finite numbers")]:
+    for path, message in [(tmp_path / "none.json", "not found"), (tmp_path / "bad.json", "not every entry is a finite number")]:
         with pytest.raises(ConfigError, match=message):
             lm.load_theta(path)
 

@@ -259,35 +259,19 @@ FORMAT = "mpo.rl.learned_phi/1"
 
 
 def save_theta(path, theta, **provenance):
-    """A learned phi_theta as JSON (``{"format", "hidden", "theta", ...provenance}``), written atomically."""
-    import json
-
-    from ..run_folder import write_text_atomic
+    """A learned phi_theta as JSON (``{"format", "theta", "hidden", ...provenance}``), written atomically."""
+    from .map_files import write
 
     theta = np.asarray(theta, dtype=np.float64)
-    if theta.ndim != 1 or (theta.size - 3) % 3 or not np.all(np.isfinite(theta)):
-        raise ConfigError(f"theta: expected {n_params()} (3 + 3 x hidden) finite numbers, got shape {theta.shape}")
-    write_text_atomic(path, json.dumps({"format": FORMAT, "hidden": (theta.size - 3) // 3, "theta": theta.tolist(),
-                                        **provenance}, indent=1) + "\n")
+    if theta.ndim != 1 or (theta.size - 3) % 3:
+        raise ConfigError(f"theta: expected 3 + 3 x hidden numbers, got shape {theta.shape}")
+    return write(path, FORMAT, "theta", theta, hidden=(theta.size - 3) // 3, **provenance)
 
 
 def load_theta(path) -> np.ndarray:
     """theta from a map file written by ``save_theta``, or a ConfigError naming the file."""
-    import json
-    from pathlib import Path
+    from .map_files import read
 
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{path}: learned-map file not found (`mpo rl` with method pmd_search writes "
-                          f"<run folder>/search/map.json)")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ConfigError(f"{path}: not a JSON map file ({e})") from None
-    theta = data.get("theta") if isinstance(data, dict) else None
-    if not isinstance(data, dict) or data.get("format") != FORMAT or not isinstance(theta, list):
-        raise ConfigError(f"{path}: expected a map file with \"format\": \"{FORMAT}\" and a list \"theta\"")
-    arr = np.asarray([v if isinstance(v, (int, float)) and not isinstance(v, bool) else np.nan for v in theta])
-    if arr.size < 3 or (arr.size - 3) % 3 or not np.all(np.isfinite(arr)):
-        raise ConfigError(f"{path}: theta must be 3 + 3 x hidden finite numbers, got {len(theta)} entries")
-    return arr
+    return read(path, FORMAT, "theta", lambda v: None if v.size >= 3 and (v.size - 3) % 3 == 0 else
+                f"expected 3 + 3 x hidden finite numbers, got {v.size}",
+                "`mpo rl` with method pmd_search: <run folder>/search/map.json")

@@ -24,7 +24,6 @@ A map file (``save_map`` / ``load_map``) is JSON: ``{"format": "mpo.rl.piecewise
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -135,28 +134,19 @@ def from_spec(spec) -> PiecewiseLinearPotential:
 
 def save_map(path, psi, **provenance) -> Path:
     """Write a map file atomically; ``provenance`` (where it was learned, the search's settings) goes beside psi."""
-    from ..run_folder import write_text_atomic
+    from .map_files import write
 
     psi = check_psi(list(np.asarray(psi, dtype=np.float64)))
-    path = Path(path)
-    write_text_atomic(path, json.dumps({"format": FORMAT, "pieces": int(psi.size), "psi": psi.tolist(),
-                                        **provenance}, indent=1) + "\n")
-    return path
+    return write(path, FORMAT, "psi", psi, pieces=int(psi.size), **provenance)
 
 
 def load_map(path) -> np.ndarray:
     """psi from a map file, checked (format, finite positive widths), or a ConfigError naming the file."""
-    p = Path(path)
-    if not p.is_file():
-        raise ConfigError(f"{path}: mirror-map file not found (a map file is written by `mpo rl` with method "
-                          f"ampo_search: <run folder>/search/<env>/map.json)")
-    try:
-        data = json.loads(p.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise ConfigError(f"{path}: not a JSON map file ({e})") from None
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ConfigError(f"{path}: expected a map file with \"format\": \"{FORMAT}\"")
-    return check_psi(data.get("psi"), f"{path}: psi")
+    from .map_files import read
+
+    return read(path, FORMAT, "psi", lambda v: None if v.size >= 2 and np.all(v > 0) else
+                "expected at least 2 finite numbers > 0 (segment widths)",
+                "`mpo rl` with method ampo_search: <run folder>/search/<env>/map.json")
 
 
 __all__ = ["PiecewiseLinearPotential", "initial_psi", "psi_of", "theta_of", "from_spec", "save_map", "load_map"]

@@ -29,6 +29,7 @@ import dataclasses
 import json
 import logging
 from pathlib import Path
+from typing import Callable, NamedTuple
 
 import numpy as np
 
@@ -37,7 +38,7 @@ from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
 
 from .plots import plot_fitness, pyplot, save
-from .recipe import GridFamilySpec, RLRecipe, resolved
+from .recipe import GridFamilySpec, RLRecipe, resolved, sgd_config
 
 log = logging.getLogger("mpo.rl")
 
@@ -52,24 +53,59 @@ def family(g: GridFamilySpec, gamma: float):
                                         gamma=gamma)) for s in range(g.first_seed, g.first_seed + g.count)]
 
 
-def search(r: RLRecipe, folder: Path) -> np.ndarray:
-    """Run (or resume) the search; returns the strategy's final mean theta (also ``search/map.json``)."""
+class Backend(NamedTuple):
+    """What differs between the two estimators: ``gae`` (the thesis's SGD PMD with GAE, learning phi^-1:
+    ``pmd_sgd``) and ``exact`` (exact-Q tabular PMD, learning phi: ``learned_maps``)."""
+
+    x0: np.ndarray  # the search's start
+    fitness: Callable  # (training mdps) -> an mpo.es fitness
+    learned: Callable  # (params, mdps, eta, seed) -> value curves (n, T + 1)
+    named: Callable  # (omega-potential spec, mdps, eta, seed) -> value curves
+    save: Callable  # (path, params, **provenance)
+    load: Callable  # (path) -> params
+    plot: Callable  # (path, params)
+
+
+def backend(r: RLRecipe) -> Backend:
+    p = r.pmd
+    if p.estimator == "exact":
+        from . import learned_maps as lm
+        from .pmd_jax import run_pmd_batch
+
+        etas = lambda eta: np.full(p.iterations, eta)  # noqa: E731
+        return Backend(
+            lm.theta0(p.init, p.hidden),
+            lambda mdps: lm.fitness_fn(mdps, etas(p.eta), objective=p.objective, noise=p.noise),
+            lambda th, mdps, eta, seed: lm.run_learned(th, mdps, etas(eta), noise=p.noise, seed=seed),
+            lambda spec, mdps, eta, seed: run_pmd_batch(mdps, spec, etas(eta), noise=p.noise, seed=seed).value,
+            lm.save_theta, lm.load_theta, plot_phi)
+    from . import pmd_sgd as ps
+
+    cfg = sgd_config(p)
+    return Backend(
+        ps.psi0(p.init, p.hidden),
+        lambda mdps: ps.fitness_fn(mdps, cfg, objective=p.objective),
+        lambda psi, mdps, eta, seed: ps.run_batch(mdps, ps.learned_phi_inv, psi, cfg.replace(eta=eta), seed).value,
+        lambda spec, mdps, eta, seed: ps.run_batch(mdps, lambda _: ps.named_phi_inv(spec), None, cfg.replace(eta=eta),
+                                                   seed).value,
+        ps.save_psi, ps.load_psi, plot_phi_inv)
+
+
+def search(r: RLRecipe, folder: Path, b: Backend) -> np.ndarray:
+    """Run (or resume) the search; returns the strategy's final mean (also ``search/map.json``)."""
     from mpo import es
 
-    from . import learned_maps as lm
-
     p = r.pmd
-    etas = np.full(p.iterations, p.eta)
     provenance = {"train": dataclasses.asdict(p.train), "gamma": p.gamma, "iterations": p.iterations, "eta": p.eta,
+                  "estimator": p.estimator, "sgd": dataclasses.asdict(sgd_config(p)) if p.estimator == "gae" else None,
                   "noise": p.noise, "objective": p.objective, "strategy": dataclasses.asdict(p.strategy)}
 
     def on_generation(g, mean, stats):
-        lm.save_theta(folder / "current_map.json", mean, generation=g + 1, **provenance)
+        b.save(folder / "current_map.json", mean, generation=g + 1, **provenance)
 
-    result = es.search(lm.fitness_fn(family(p.train, p.gamma), etas, objective=p.objective, noise=p.noise),
-                       lm.theta0(p.init, p.hidden), p.strategy, p.generations, seed=r.seed, folder=folder,
-                       on_generation=on_generation)
-    lm.save_theta(folder / "map.json", result.mean, generations=p.generations, **provenance)
+    result = es.search(b.fitness(family(p.train, p.gamma)), b.x0, p.strategy, p.generations, seed=r.seed,
+                       folder=folder, on_generation=on_generation)
+    b.save(folder / "map.json", result.mean, generations=p.generations, **provenance)
     plot_fitness(folder / "fitness.png", result.generations, "map search on Grid-World", "fitness (value of PMD)")
     return np.asarray(result.mean, np.float64)
 
@@ -80,23 +116,20 @@ def column_mdps(r: RLRecipe, column: str):
     return family(r.pmd.test, r.pmd.gamma) if column == HELD_OUT else [tabular_model(oh_config(column, r.pmd.gamma))]
 
 
-def evaluate_column(r: RLRecipe, column: str, theta) -> dict:
+def evaluate_column(r: RLRecipe, column: str, params, b: Backend) -> dict:
     """Value curves of the learned map and every baseline (at eta and every baseline eta) on one column;
-    with ``pmd.noise``, every map meets the same Q errors (seed + 1: not the search's)."""
-    from . import learned_maps as lm
-    from .pmd_jax import run_pmd_batch
+    every map meets the same samples or Q errors (seed + 1: not the search's)."""
     from .tabular import value_iteration
 
     p = r.pmd
     mdps = column_mdps(r, column)
     etas = [p.eta] + ([e for e in p.baseline_etas if e != p.eta] if column == HELD_OUT else [])
     out = {"column": column, "configurations": len(mdps), "v_star": [float(mdp.mu @ value_iteration(mdp)[0]) for mdp in mdps],
-           "runs": [{"map": LEARNED, "eta": p.eta, "values": lm.run_learned(
-               theta, mdps, np.full(p.iterations, p.eta), noise=p.noise, seed=r.seed + 1).tolist()}]}
-    for b in p.baselines:
+           "runs": [{"map": LEARNED, "eta": p.eta, "values": np.asarray(b.learned(params, mdps, p.eta, r.seed + 1)).tolist()}]}
+    for spec in p.baselines:
         for eta in etas:
-            values = run_pmd_batch(mdps, b, np.full(p.iterations, eta), noise=p.noise, seed=r.seed + 1).value
-            out["runs"].append({"map": map_label(b), "eta": eta, "values": np.asarray(values).tolist()})
+            out["runs"].append({"map": map_label(spec), "eta": eta,
+                                "values": np.asarray(b.named(spec, mdps, eta, r.seed + 1)).tolist()})
     return out
 
 
@@ -109,26 +142,25 @@ def map_label(spec) -> str:
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
     from tqdm import tqdm
 
-    from . import learned_maps as lm
-
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     if not folder.start(dump_yaml(r), kind="rl-pmd-search", recipe=source, seed=r.seed):
         log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
         return folder.path
+    b = backend(r)
     where = folder.path / "search"
-    theta = lm.load_theta(where / "map.json") if (where / "map.json").exists() else search(r, where)
+    params = b.load(where / "map.json") if (where / "map.json").exists() else search(r, where, b)
     columns = [HELD_OUT] + list(r.pmd.named)
     results = []
     for column in tqdm(columns, desc="pmd: evaluation columns", unit="column"):
         path = folder.path / "values" / f"{column}.json"
         if not path.exists():
-            folder.write_json(f"values/{column}.json", json_safe(evaluate_column(r, column, theta)))
+            folder.write_json(f"values/{column}.json", json_safe(evaluate_column(r, column, params, b)))
         results.append(json.loads(path.read_text()))
     gens = [json.loads(x) for x in (where / "generations.jsonl").read_text().splitlines() if x.strip()]
     write_text_atomic(folder.path / "table.md", table(r, results, gens))
     plot_values(folder.path / "values.png", r, results[0])
-    plot_map(folder.path / "map.png", theta)
+    b.plot(folder.path / "map.png", params)
     folder.write_json("run.json", run_info(kind="rl-pmd-search", recipe=source, seed=r.seed, status="done"))
     folder.finish(columns=columns)
     return folder.path
@@ -145,7 +177,8 @@ def table(r: RLRecipe, results: list[dict], gens: list[dict]) -> str:
     held = results[0]
     name = {HELD_OUT: f"held-out random ({held['configurations']}, {'x'.join(map(str, p.test.shape))})"}
     cols = [name.get(x["column"], x["column"]) for x in results]
-    q = "exact-Q" if p.noise == 0 else f"estimated-Q (Q + {p.noise:g} U[-1, 1])"
+    q = ("SGD (GAE-estimated Q)" if p.estimator == "gae" else
+         "exact-Q" if p.noise == 0 else f"estimated-Q (Q + {p.noise:g} U[-1, 1])")
     lines = [f"**{r.name}: final value mu . V^{p.iterations} of {q} PMD at eta {p.eta:g} from the uniform policy "
              f"(held-out random: mean ± standard error over configurations)**", "",
              "| map | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
@@ -201,7 +234,7 @@ def plot_values(path: Path, r: RLRecipe, held: dict) -> None:
     save(fig, path)
 
 
-def plot_map(path: Path, theta) -> None:
+def plot_phi(path: Path, theta) -> None:
     """The learned phi_theta beside the negative entropy's e^z and l2's z."""
     plt = pyplot()
     if plt is None:
@@ -221,5 +254,27 @@ def plot_map(path: Path, theta) -> None:
     ax.axhline(0.0, color="grey", lw=0.5)
     ax.set_xlabel("z")
     ax.set_ylabel("phi(z)")
+    ax.legend(fontsize=7)
+    save(fig, path)
+
+
+def plot_phi_inv(path: Path, psi) -> None:
+    """The learned phi^-1 beside the negative entropy's log p and l2's p, on probabilities."""
+    plt = pyplot()
+    if plt is None:
+        return
+    import jax
+
+    from .pmd_sgd import learned_phi_inv
+
+    p = np.linspace(1e-3, 1.0, 400)
+    with jax.enable_x64(True):
+        learned = np.asarray(learned_phi_inv(jax.numpy.asarray(psi))(jax.numpy.asarray(p), jax.numpy.log(p)))
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(p, learned, lw=1.5, label="learned phi^-1")
+    ax.plot(p, np.log(p), "k--", lw=1, label="negative entropy: log p")
+    ax.plot(p, p, "k:", lw=1, label="l2: p")
+    ax.set_xlabel("p")
+    ax.set_ylabel("phi^-1(p)")
     ax.legend(fontsize=7)
     save(fig, path)

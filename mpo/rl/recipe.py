@@ -168,9 +168,11 @@ class PMDSearchSpec:
     gamma: float = 0.99
     iterations: int = 128  # PMD iterations T per run (Table 2: 128)
     eta: float = 0.1  # PMD's step size in the search and for every map in the main table (Table 2)
-    noise: float = 0.0  # Qhat = Q + noise U[-1, 1] per state and action each iteration (0: exact Q)
+    estimator: Literal["gae", "exact"] = "gae"  # gae: the thesis's SGD PMD (pmd_sgd); exact: exact-Q PMD
+    sgd: dict[str, Any] = field(default_factory=dict)  # estimator gae: SGDPMDConfig keys (Table 2's by default)
+    noise: float = 0.0  # estimator exact: Qhat = Q + noise U[-1, 1] per state and action (0: exact Q)
     init: Literal["negentropy", "l2"] = "negentropy"  # the search's start
-    hidden: int = 12  # hidden units of phi_theta
+    hidden: int | None = None  # hidden units of the learned map; null: 126 (gae, phi^-1) or 12 (exact, phi)
     objective: Literal["final", "mean"] = "final"  # fitness: mu . V^T, or the mean over t = 0 .. T
     strategy: PMDStrategySpec = field(default_factory=PMDStrategySpec)
     generations: int = 512
@@ -395,10 +397,28 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
                                                  f"{nearest(str(name), list(OH_CONFIGS))}")
     if not 0.0 < p.gamma < 1.0:
         raise fail(source, "pmd.gamma", f"expected a number in (0, 1), got {p.gamma}")
-    _positive(source, {"pmd.iterations": (p.iterations, 1), "pmd.hidden": (p.hidden, 0),
-                       "pmd.generations": (p.generations, 1)})
+    _positive(source, {"pmd.iterations": (p.iterations, 1), "pmd.generations": (p.generations, 1)})
+    if p.hidden is not None:
+        _positive(source, {"pmd.hidden": (p.hidden, 0)})
     if not p.noise >= 0:
         raise fail(source, "pmd.noise", f"expected a number >= 0 (0: exact Q), got {p.noise}")
+    if p.estimator == "gae":
+        if p.noise:
+            raise fail(source, "pmd.noise", "only read with estimator: exact (GAE has its own estimation error)")
+        from .pmd_sgd import SGDPMDConfig, n_params
+
+        keys = [f.name for f in dataclasses.fields(SGDPMDConfig) if f.name not in ("iterations", "eta")]
+        for k in p.sgd:
+            if k not in keys:
+                raise fail(source, f"pmd.sgd.{k}", f"not an SGD PMD setting (iterations and eta are pmd's own keys)."
+                                                   f"{nearest(k, keys)} Valid: {', '.join(keys)}")
+        try:
+            sgd_config(p)
+            n_params(p.hidden if p.hidden is not None else 126)
+        except ConfigError as e:
+            raise fail(source, "pmd.sgd" if "hidden" not in str(e) else "pmd.hidden", str(e)) from None
+    elif p.sgd:
+        raise fail(source, "pmd.sgd", "only read with estimator: gae; remove it")
     for where, x in [("pmd.eta", p.eta)] + [(f"pmd.baseline_etas.{i}", x) for i, x in enumerate(p.baseline_etas)]:
         if not x > 0:
             raise fail(source, where, f"expected a number > 0, got {x}")
@@ -407,7 +427,15 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
             as_potential(b)
         except ConfigError as e:
             raise fail(source, f"pmd.baselines.{i}", str(e)) from None
-    return dataclasses.replace(r, pmd=p)
+    hidden = p.hidden if p.hidden is not None else (126 if p.estimator == "gae" else 12)
+    return dataclasses.replace(r, pmd=dataclasses.replace(p, hidden=hidden))
+
+
+def sgd_config(p: PMDSearchSpec):
+    """estimator gae: the SGD PMD settings (``pmd_sgd.SGDPMDConfig``) with pmd's iterations and eta."""
+    from .pmd_sgd import SGDPMDConfig
+
+    return SGDPMDConfig(iterations=p.iterations, eta=p.eta, **p.sgd)
 
 
 def learned_row_name(env: str) -> str:

@@ -1,8 +1,9 @@
 # Chapter 4's Grid-World search at the thesis's ES scale (Tables 2 and 4, L11544-11590): OpenAI-ES with
 # a population of 512 for 512 generations, sigma 0.5 decaying by 0.995, learning rate 0.01 and the
-# per-pair rank transform; PMD runs of 128 iterations at eta 0.1, gamma 0.99. Here PMD uses exact Q
-# (the thesis: GAE estimates and a softmax network trained by SGD) and a 12-unit phi (the thesis: a
-# 126-unit phi^-1); see docs/rl.md. GPU-scale work; the CPU preset is pmd_search_cpu.yaml.
+# per-pair rank transform; PMD as section 4.1 runs it: a softmax table trained by SGD (learning rate
+# 40, 32 epochs of one minibatch) on 64 environments x 32 steps per iteration with GAE, 128 iterations
+# at eta 0.1, gamma 0.99, phi^-1 the 126-unit network (L10478-10482). GPU-scale work; the CPU presets
+# are pmd_search_cpu_gae.yaml (this code, smaller) and pmd_search_cpu.yaml (exact Q).
 #   mpo rl recipes/rl/pmd_search_gridworld.yaml
 kind: rl
 name: pmd_search_gridworld
@@ -16,6 +17,8 @@ pmd:
   gamma: 0.99
   iterations: 128
   eta: 0.1
+  estimator: gae        # sgd: SGDPMDConfig defaults, Table 2: 64 x 32 steps, 32 epochs of 1 minibatch, SGD 40
+  hidden: 126
   init: negentropy
   strategy: {name: open_es, population: 512, sigma: 0.5, sigma_decay: 0.995, learning_rate: 0.01, shaping: pair_rank}
   generations: 512

@@ -6,6 +6,7 @@ method: pmd_search
 description: Open-ES over phi_theta for exact-Q PMD, two tiny generations on 3 x 3 Grid-Worlds
 seed: 0
 pmd:
+  estimator: exact
   train: {count: 4, first_seed: 0, shape: [3, 3], n_objects: 1, n_walls: 1}
   test: {count: 3, first_seed: 100, shape: [3, 3], n_objects: 1, n_walls: 1}
   iterations: 8
