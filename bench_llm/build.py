@@ -65,9 +65,12 @@ def sections(r: LLMBenchRecipe) -> dict:
 
 
 def cache_key(r: LLMBenchRecipe) -> str:
-    """The hash of ``sections`` (less the cache folder itself), the generator recipe's text and the versions."""
+    """The hash of ``sections`` (less the cache folder itself), the generator recipe's content (its values
+    with its ``base:`` files merged: a comment or a reformatting leaves the key alone) and the versions."""
+    from mpo.recipe import read_yaml, resolve_bases
+
     doc = sections(r)
-    doc["generators"]["recipe"] = Path(r.generators.recipe).read_text()
+    doc["generators"]["recipe"] = resolve_bases(read_yaml(r.generators.recipe), str(r.generators.recipe))
     doc["dataset"].pop("cache_dir")
     doc["versions"] = {k: versions().get(k) for k in ("torch", "transformers", "trl", "peft")}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:16]

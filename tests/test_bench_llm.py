@@ -273,3 +273,24 @@ def test_a_diverged_cell_is_recorded_and_the_grid_goes_on(tmp_path, monkeypatch,
     info = json.loads((out / "run.json").read_text())
     assert info["failed_cells"][0]["step"] == 3 and info["status"] == "done"
     assert json.loads((out / "timings.json").read_text())["cells"][-1]["cell"] == "cells/dpo/base/seed-0"
+
+
+def test_the_pool_cache_key_follows_the_generator_recipes_values_not_its_text(tmp_path):
+    """A comment in the generator recipe keeps the cached models and pools; a changed value does not."""
+    import dataclasses
+
+    from bench_llm.build import cache_key
+
+    src = ROOT / "recipes/llm/synthetic/generator.yaml"
+    r = validate_file(ROOT / "recipes/bench_llm/smoke.yaml")
+    key = lambda text: cache_key(dataclasses.replace(  # noqa: E731
+        r, generators=dataclasses.replace(r.generators, recipe=str(_write(tmp_path / "g.yaml", text)))))
+    text = src.read_text()
+    assert key(text) == key("# a new comment\n" + text) == cache_key(dataclasses.replace(
+        r, generators=dataclasses.replace(r.generators, recipe=str(src))))
+    assert key(text) != key(text.replace("learning_rate: 3.0e-3", "learning_rate: 2.0e-3"))
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
