@@ -28,7 +28,6 @@ finished run folder, generation and judging reuse their outputs and annotation c
 from __future__ import annotations
 
 import json
-import logging
 import math
 import re
 import time
@@ -41,7 +40,6 @@ from mpo.run_folder import RunFolder, is_done, write_json_atomic
 from .build import build, distinct_instructions, outputs, setting_rows, write_jsonl
 from .recipe import LLMBenchRecipe, load_recipe, resolved
 
-log = logging.getLogger("bench_llm")
 
 __all__ = ["run", "load_recipe"]
 
@@ -84,7 +82,6 @@ def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
     r = resolved(recipe, source)
     folder = RunFolder(r.output_dir)
     if not folder.start(dump_yaml(r), command="bench-llm", name=r.name, seed=r.seed):
-        log.info("%s is complete already", folder.path)
         return folder.path
     _quiet_libraries()
     timings: dict = {}

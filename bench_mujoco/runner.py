@@ -79,7 +79,6 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     folder = RunFolder(r.output_dir)
     run_dir = folder.path
     if not folder.start(dump_yaml(r), kind="bench-run", recipe=source, seed=r.seed):
-        log.info("%s is complete already (remove it or choose another output_dir to run again)", run_dir)
         return run_dir
 
     # Validated; from here on jax and mujoco load.

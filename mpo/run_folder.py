@@ -19,6 +19,8 @@ looks finished. Every file is written to a temporary name in the same folder and
 
 from __future__ import annotations
 
+import logging
+
 import contextlib
 import datetime as _dt
 import json
@@ -155,9 +157,12 @@ class RunFolder:
         self.path = Path(path)
 
     def start(self, recipe_text: str, **info) -> bool:
-        """Check, create and describe the folder; False if it holds this recipe's finished run already."""
+        """Check, create and describe the folder; False (and a log line saying so) if it holds this
+        recipe's finished run already."""
         check_same_recipe(self.path, recipe_text)
         if is_done(self.path):
+            logging.getLogger("mpo").info("%s is complete already (remove it or choose another output_dir to run "
+                                          "again)", self.path)
             return False
         from .provenance import run_info
 

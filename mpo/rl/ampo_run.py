@@ -18,7 +18,6 @@ Each (environment, row) is one compiled program vmapped over the recipe's seeds
 from __future__ import annotations
 
 import json
-import logging
 import math
 import time
 import warnings
@@ -29,8 +28,6 @@ from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
 
 from .recipe import RLRecipe, resolved
-
-log = logging.getLogger("mpo.rl")
 
 
 def config_of(recipe: RLRecipe, env: str, row):
@@ -67,7 +64,6 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     if not folder.start(dump_yaml(r), kind="rl-ampo", recipe=source, seed=r.seed):
-        log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
         return folder.path
     results = evaluate(folder, r, r.ampo.envs, r.ampo.rows, r.seed)
     write_text_atomic(folder.path / "table.md", table(r, results))

@@ -118,7 +118,6 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     if not folder.start(dump_yaml(r), kind="rl-ampo-search", recipe=source, seed=r.seed):
-        log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
         return folder.path
     searches = {}
     for env in r.search.envs:

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import logging
 from pathlib import Path
 from typing import Callable, NamedTuple
 
@@ -40,7 +39,6 @@ from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
 from .plots import plot_fitness, pyplot, save
 from .recipe import GridFamilySpec, RLRecipe, resolved, sgd_config
 
-log = logging.getLogger("mpo.rl")
 
 LEARNED = "learned"
 HELD_OUT = "held-out"
@@ -145,7 +143,6 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     r = resolved(recipe)
     folder = RunFolder(r.output_dir)
     if not folder.start(dump_yaml(r), kind="rl-pmd-search", recipe=source, seed=r.seed):
-        log.info("%s is complete already (remove it or choose another output_dir to run again)", folder.path)
         return folder.path
     b = backend(r)
     where = folder.path / "search"

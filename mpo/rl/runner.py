@@ -72,7 +72,6 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     folder = RunFolder(r.output_dir)
     run_dir = folder.path
     if not folder.start(dump_yaml(r), kind="rl-dnpg", recipe=source, seed=r.seed):
-        log.info("%s is complete already (remove it or choose another output_dir to run again)", run_dir)
         return run_dir
 
     from tqdm import tqdm

@@ -12,6 +12,8 @@ pmd:
   named: []
   iterations: 64
   sgd: {num_envs: 32, num_steps: 32, epochs: 8}
-  strategy: {name: open_es, population: 16, sigma: 0.3, sigma_decay: 0.995, learning_rate: 0.05, shaping: pair_rank}
+  # sigma 0.05: at 0.3 the 126 units, about 63 of them switched on by each perturbation, swamp a p + b log p
+  # (a first try at 0.3: mean fitness 0.08 and 0.02 in generations 0 and 1; at 0.05: 0.7 to 2.3)
+  strategy: {name: open_es, population: 16, sigma: 0.05, sigma_decay: 0.995, learning_rate: 0.05, shaping: pair_rank}
   generations: 20
   baseline_etas: [0.3, 1.0]
