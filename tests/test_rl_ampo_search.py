@@ -203,3 +203,19 @@ def test_every_search_recipe_validates():
     pytest.importorskip("gymnax")
     for path in sorted((ROOT / "recipes/rl").glob("ampo_search_*.yaml")):
         assert main(["validate", str(path)]) == 0, path
+
+
+def test_a_map_file_in_a_row_is_found_beside_the_recipe_and_recorded_absolute(tmp_path, monkeypatch, capsys):
+    pytest.importorskip("gymnax")
+    from mpo.rl.piecewise_map import save_map
+    from mpo.rl.runner import load_recipe
+
+    (tmp_path / "recipes").mkdir()
+    save_map(tmp_path / "recipes" / "m.json", [1.0, 2.0, 3.0])
+    recipe = tmp_path / "recipes" / "r.yaml"
+    recipe.write_text((ROOT / "recipes/rl/ampo_smoke.yaml").read_text())
+    monkeypatch.chdir(tmp_path)  # not the recipe's folder
+    r = load_recipe(recipe, ["ampo.rows=[{name: found, mirror_map: {file: m.json}}]"])
+    assert r.ampo.rows[0].mirror_map == {"file": str((tmp_path / "recipes" / "m.json").resolve())}
+    assert main(["rl", str(recipe), "ampo.rows=[{name: lost, mirror_map: {file: nowhere.json}}]", "--dry-run"]) == 2
+    assert "ampo.rows.0.mirror_map.file: nowhere.json: mirror-map file not found" in capsys.readouterr().err

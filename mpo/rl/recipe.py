@@ -305,6 +305,7 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
         why = env_problem(env)
         if why:
             raise fail(source, f"ampo.envs.{i}", why)
+    a = dataclasses.replace(a, rows=[_found_map_file(row, source, i) for i, row in enumerate(a.rows)])
     names = [row.name for row in a.rows]
     for i, row in enumerate(a.rows):
         check_folder_name(row.name, source, f"ampo.rows.{i}.name")
@@ -322,6 +323,22 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
             except ConfigError as e:
                 raise fail(source, f"ampo.rows.{i}", str(e)) from None
     return dataclasses.replace(r, ampo=a)
+
+
+def _found_map_file(row: AMPORowSpec, source: str, i: int) -> AMPORowSpec:
+    """A row's ``mirror_map: {file: PATH}`` found as every recipe path is (``mpo.recipe.find_path``: the
+    current folder, then the recipe's) and recorded as the absolute path it resolved to."""
+    from mpo.recipe import find_path
+
+    mm = row.mirror_map
+    if not (isinstance(mm, Mapping) and isinstance(mm.get("file"), str)):
+        return row
+    found = find_path(mm["file"], source)
+    if found is None:
+        raise fail(source, f"ampo.rows.{i}.mirror_map.file", f"{mm['file']}: mirror-map file not found (looked in the "
+                                                             f"current folder and beside the recipe; `mpo rl` with "
+                                                             f"method ampo_search writes one: <run folder>/search/<env>/map.json)")
+    return dataclasses.replace(row, mirror_map={**mm, "file": str(found)})
 
 
 def _absent(r: RLRecipe, data: Mapping, source: str, key: str, methods: str) -> RLRecipe:
