@@ -99,6 +99,8 @@ def test_mpo_rl_pmd_search_with_gae_runs_end_to_end(tmp_path):
     ("pmd.sgd={minibatches: 7}", "minibatches (7) must divide"),
     ("pmd.hidden=7", "a multiple of 6"),
     ("pmd.noise=0.1", "pmd.noise: only read with estimator: exact"),
+    ("pmd.sgd={learning_rate: abc}", "learning_rate: expected a number > 0, got 'abc'"),
+    ("pmd.sgd={gae_lambda: abc}", "gae_lambda: expected a number in [0, 1]"),
 ])
 def test_bad_gae_settings_are_refused_before_work(override, message, capsys):
     from mpo.cli import main

@@ -41,7 +41,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Literal, NamedTuple
 
-from ..errors import ConfigError
+from ..errors import ConfigError, check_positive
 
 
 @dataclass(frozen=True)
@@ -68,19 +68,14 @@ class AMPOConfig:
     projection_iters: int | None = None  # bisection halvings for maps without an exact projection
 
     def __post_init__(self):
-        for k in ("total_timesteps", "num_envs", "num_steps", "update_epochs", "num_minibatches", "hidden"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ConfigError(f"{k}: expected a positive integer, got {v!r}")
+        check_positive(self, integers=("total_timesteps", "num_envs", "num_steps", "update_epochs", "num_minibatches",
+                                       "hidden"), numbers=("eta", "eta_growth", "learning_rate", "max_grad_norm"))
         if self.num_updates < 1:
             raise ConfigError(f"total_timesteps ({self.total_timesteps}) is below one update of num_envs x num_steps "
                               f"= {self.num_envs * self.num_steps} steps")
         if (self.num_envs * self.num_steps) % self.num_minibatches:
             raise ConfigError(f"num_minibatches ({self.num_minibatches}) must divide num_envs x num_steps "
                               f"({self.num_envs * self.num_steps})")
-        for k in ("eta", "eta_growth", "learning_rate", "max_grad_norm"):
-            if not (isinstance(getattr(self, k), (int, float)) and getattr(self, k) > 0):
-                raise ConfigError(f"{k}: expected a number > 0, got {getattr(self, k)!r}")
         for k in ("gamma", "gae_lambda"):
             if not 0.0 <= getattr(self, k) <= 1.0:
                 raise ConfigError(f"{k}: expected a number in [0, 1], got {getattr(self, k)!r}")

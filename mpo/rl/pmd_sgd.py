@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, check_positive
 from .pmd_jax import evaluate, stack_mdps
 from .tabular import TabularMDP
 
@@ -65,17 +65,12 @@ class SGDPMDConfig:
     gae_lambda: float = 0.95  # not given in the thesis
 
     def __post_init__(self):
-        for k in ("iterations", "num_envs", "num_steps", "epochs", "minibatches"):
-            v = getattr(self, k)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ConfigError(f"{k}: expected a positive integer, got {v!r}")
+        check_positive(self, integers=("iterations", "num_envs", "num_steps", "epochs", "minibatches"),
+                       numbers=("learning_rate", "eta"))
         if (self.num_envs * self.num_steps) % self.minibatches:
             raise ConfigError(f"minibatches ({self.minibatches}) must divide num_envs x num_steps "
                               f"({self.num_envs * self.num_steps})")
-        for k in ("learning_rate", "eta"):
-            if not getattr(self, k) > 0:
-                raise ConfigError(f"{k}: expected a number > 0, got {getattr(self, k)!r}")
-        if not 0.0 <= self.gae_lambda <= 1.0:
+        if not (isinstance(self.gae_lambda, (int, float)) and 0.0 <= self.gae_lambda <= 1.0):
             raise ConfigError(f"gae_lambda: expected a number in [0, 1], got {self.gae_lambda!r}")
 
     def replace(self, **changes) -> "SGDPMDConfig":
