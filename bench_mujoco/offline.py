@@ -104,10 +104,20 @@ def trajectory_logp(params, obs, raw, lengths, config: PolicyConfig):
     return jnp.sum(jnp.where(mask, lp, 0.0), axis=-1)
 
 
-def _pair_logps(params, data, idx, config):
-    lc = trajectory_logp(params, data["obs_c"][idx], data["raw_c"][idx], data["len_c"][idx], config)
-    lr = trajectory_logp(params, data["obs_r"][idx], data["raw_r"][idx], data["len_r"][idx], config)
-    return lc, lr
+def _pair_logps(params, data, idx, config, together: bool = True):
+    """(chosen, rejected) trajectory log-likelihoods of the rows ``idx``. ``together``: one pass over
+    the stacked trajectories (half the program to compile, and a little faster); apart, for a loss of
+    the chosen alone (SFT), whose gradient then skips the rejected trajectories."""
+    import jax.numpy as jnp
+
+    if not together:
+        lc = trajectory_logp(params, data["obs_c"][idx], data["raw_c"][idx], data["len_c"][idx], config)
+        lr = trajectory_logp(params, data["obs_r"][idx], data["raw_r"][idx], data["len_r"][idx], config)
+        return lc, lr
+    n = idx.shape[0]
+    both = [jnp.concatenate([data[f"{k}_c"][idx], data[f"{k}_r"][idx]]) for k in ("obs", "raw", "len")]
+    logps = trajectory_logp(params, *both, config)
+    return logps[:n], logps[n:]
 
 
 XLA_CPU_ISA = "AVX2"  # what XLA:CPU compiles for on x86-64 (AVX-512 hosts would otherwise differ)
@@ -165,26 +175,29 @@ _EPOCH_FNS: dict = {}
 
 
 def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                 steps_per_stage: int, with_reference: bool, space=None) -> Callable:
+                 with_reference: bool, space=None) -> Callable:
     """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
-    objective) reuse one compiled program instead of compiling it again, and a search compiles its
-    space's program once, not once per candidate."""
+    objective, whatever its length) reuse one compiled program instead of compiling it again, and a
+    search compiles its space's program once, not once per candidate."""
     import json
 
     what = objective if space is None else space.base
     key = (json.dumps(what.to_dict(), sort_keys=True, default=str), None if space is None else (space.kind, space.names),
-           config, optimizer, n_rows, steps_per_stage, with_reference)
+           config, optimizer, n_rows, with_reference)
     if key not in _EPOCH_FNS:
         if len(_EPOCH_FNS) > 64:
             _EPOCH_FNS.clear()
-        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, steps_per_stage, with_reference, space)
+        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, with_reference, space)
     return _EPOCH_FNS[key]
 
 
 def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                  steps_per_stage: int, with_reference: bool, space=None) -> Callable:
-    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, theta) -> (train, opt_state, keys, metrics)``
-    for a stack of agents, jitted once.
+                  with_reference: bool, space=None) -> Callable:
+    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta) -> (train, opt_state,
+    keys, metrics)`` for a stack of agents, jitted once.
+
+    ``epoch`` (the epoch's index in its stage) and ``stage_steps`` (the stage's number of optimiser
+    steps, for ``progress``) are traced, so stages of any length share one program.
 
     Every argument but ``data`` and ``epoch`` has a leading agent axis: trainable and fixed params,
     optimiser state, shuffling keys, reference logps (A, N, 2) or None, and, with ``space``, each
@@ -201,7 +214,7 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
     def loss_fn(train, fixed, data, idx, ref, progress, theta):
         obj = objective if space is None else space.at(theta)
         params = {**train, **fixed}
-        lc, lr = _pair_logps(params, data, idx, config)
+        lc, lr = _pair_logps(params, data, idx, config, together=space is not None or not objective.chosen_only)
         kw = {}
         if objective.needs_reference:
             kw.update(ref_logp_chosen=ref[idx, 0], ref_logp_rejected=ref[idx, 1])
@@ -212,14 +225,14 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
         loss = jnp.mean(obj(mpo.PairBatch(lc, lr, **kw)))
         return loss, (lc, lr)
 
-    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch):
+    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch, stage_steps):
         key, sub = jax.random.split(key)
         order = jax.random.permutation(sub, n_rows)[: steps * mb].reshape(steps, mb)
 
         def step(carry, xs):
             train, opt_state = carry
             idx, i = xs
-            progress = jnp.minimum((epoch * steps + i) / max(steps_per_stage - 1, 1), 1.0)
+            progress = jnp.minimum((epoch * steps + i) / jnp.maximum(stage_steps - 1, 1), 1.0)
             (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress,
                                                                                     theta)
             updates, opt_state = opt.update(grads, opt_state, train)
@@ -233,36 +246,43 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
 
     ref_axis = 0 if with_reference else None
     theta_axis = 0 if space is not None else None
-    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None))
+    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None, None))
 
     @jax.jit
-    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, theta=None):
-        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch)
+    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta=None):
+        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch, stage_steps)
 
-    def init_opt(train):
-        return jax.vmap(opt.init)(train)
-
-    epoch_fn.init_opt = init_opt
+    epoch_fn.init_opt = jax.jit(jax.vmap(opt.init))  # jitted: op by op it took most of a second
     epoch_fn.steps = steps
     return epoch_fn
 
 
 def reference_logps(params_stack, data, config: PolicyConfig, chunk: int = 64):
     """(A, N, 2) log-likelihoods of every pair under each agent's current policy (no gradient)."""
-    import jax
     import jax.numpy as jnp
 
     n = data["obs_c"].shape[0]
-
-    @jax.jit
-    def one(params, idx):
-        return jnp.stack(_pair_logps(params, data, idx, config), -1)
-
-    out = []
-    for s in range(0, n, chunk):
-        idx = jnp.arange(s, min(s + chunk, n))
-        out.append(jax.vmap(one, in_axes=(0, None))(params_stack, idx))
+    out = [_reference_chunk_fn()(params_stack, data, jnp.arange(s, min(s + chunk, n)), config)
+           for s in range(0, n, chunk)]
     return jnp.concatenate(out, axis=1)
+
+
+_REFERENCE_CHUNK = None
+
+
+def _reference_chunk_fn():
+    """One jitted program for ``reference_logps``'s chunks, compiled once per shape and config
+    (a function jitted inside ``reference_logps`` compiled again for every stage of every cell)."""
+    global _REFERENCE_CHUNK
+    if _REFERENCE_CHUNK is None:
+        import jax
+        import jax.numpy as jnp
+
+        def one(params, data, idx, config):
+            return jnp.stack(_pair_logps(params, data, idx, config), -1)
+
+        _REFERENCE_CHUNK = jax.jit(jax.vmap(one, in_axes=(0, None, None, None)), static_argnums=3)
+    return _REFERENCE_CHUNK
 
 
 def shard_agents(tree):
@@ -337,13 +357,12 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
             ref = reference_logps(ref_params, jdata, config)
         steps_per_epoch = n_rows // optimizer.minibatch_size
         st_optimizer = optimizer if stage.learning_rate is None else dataclasses.replace(optimizer, learning_rate=stage.learning_rate)
-        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, steps_per_epoch * stage.epochs, ref is not None,
-                                stage.space)
+        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, ref is not None, stage.space)
         opt_state = epoch_fn.init_opt(train)
         rows = []
         for e in range(stage.epochs):
             train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e,
-                                                 theta if stage.space is not None else None)
+                                                 steps_per_epoch * stage.epochs, theta if stage.space is not None else None)
             m = {k: np.asarray(v) for k, v in m.items()}  # (A, steps)
             bad = ~np.isfinite(m["loss"]) | ~np.isfinite(m["grad_norm"])
             for a, s in np.argwhere(bad):

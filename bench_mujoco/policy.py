@@ -83,6 +83,12 @@ class PolicyConfig:
 
 
 def _swish(xp, x):
+    if xp is not np:
+        return _jax_rules().swish(x)
+    return _swish_value(xp, x)
+
+
+def _swish_value(xp, x):
     return 0.5 * x * (1.0 + xp.tanh(0.5 * x))  # = x * sigmoid(x), without exp overflow
 
 
@@ -119,11 +125,76 @@ def act(xp, params, obs, config: PolicyConfig, noise=None):
 
 def log_prob(xp, params, obs, raw_action, config: PolicyConfig):
     """log pi(tanh(raw_action) | obs), summed over action dimensions (brax's formula)."""
-    loc, scale = loc_scale(xp, params, obs, config)
-    z = (raw_action - loc) / scale
-    normal = -0.5 * z * z - xp.log(scale) - 0.5 * np.log(2.0 * np.pi)
+    out = logits(xp, params, obs, config)
+    loc, s = out[..., : config.action_size], out[..., config.action_size:]
+    if xp is np:
+        normal = _normal_logpdf_value(xp, loc, s, raw_action, config.min_std)
+    else:
+        normal = _jax_rules().normal_logpdf(out, raw_action, config.min_std)
+    normal = normal - 0.5 * np.log(2.0 * np.pi)
     log_det = 2.0 * (np.log(2.0) - raw_action - _softplus(xp, -2.0 * raw_action))
     return xp.sum(normal - log_det, axis=-1)
+
+
+def _normal_logpdf_value(xp, loc, s, raw_action, min_std):
+    """log N(raw_action; loc, scale) + log sqrt(2 pi), with scale = softplus(s) + min_std."""
+    scale = _softplus(xp, s) + min_std
+    z = (raw_action - loc) / scale
+    return -0.5 * z * z - xp.log(scale)
+
+
+_JAX_RULES = None
+
+
+def _jax_rules():
+    """The swish and the Gaussian log-density for JAX, with their derivatives written out.
+
+    The values are the functions above, bit for bit. The derivatives are the textbook ones
+    (swish' = sigma + swish (1 - sigma); d/dloc = z / scale, d/ds = (z^2 - 1) / scale * sigma(s)),
+    which XLA:CPU runs about twice as fast as what autodiff makes of ``logaddexp`` and ``tanh``
+    (``benchmarks/inner_loop.py``; tests/test_bench_policy.py checks them against autodiff). The
+    head's rule is reverse mode (``custom_vjp``: its cotangent is one concatenation, where a
+    transposed forward rule makes XLA:CPU recompute the head inside a slow pad fusion), so
+    ``jax.jvp`` through ``log_prob`` is refused; nothing here uses forward mode."""
+    global _JAX_RULES
+    if _JAX_RULES is None:
+        import functools
+        import types
+
+        import jax
+        import jax.numpy as jnp
+
+        @jax.custom_jvp
+        def swish(x):
+            return _swish_value(jnp, x)
+
+        @swish.defjvp
+        def _swish_jvp(primals, tangents):
+            (x,), (dx,) = primals, tangents
+            sig = 0.5 * (1.0 + jnp.tanh(0.5 * x))
+            y = x * sig
+            return y, dx * (sig + y * (1.0 - sig))
+
+        @functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+        def normal_logpdf(out, raw_action, min_std):
+            a = raw_action.shape[-1]
+            return _normal_logpdf_value(jnp, out[..., :a], out[..., a:], raw_action, min_std)
+
+        def _fwd(out, raw_action, min_std):
+            a = raw_action.shape[-1]
+            loc, s = out[..., :a], out[..., a:]
+            scale = _softplus(jnp, s) + min_std
+            z = (raw_action - loc) / scale
+            return -0.5 * z * z - jnp.log(scale), (z / scale, (z * z - 1.0) / scale * jax.nn.sigmoid(s))
+
+        def _bwd(min_std, residuals, g):
+            d_loc, d_s = residuals
+            return jnp.concatenate([g * d_loc, g * d_s], -1), -g * d_loc
+
+        normal_logpdf.defvjp(_fwd, _bwd)
+
+        _JAX_RULES = types.SimpleNamespace(swish=swish, normal_logpdf=normal_logpdf)
+    return _JAX_RULES
 
 
 # -- the same network, bit-reproducible on every machine (numpy, float64) --------------------------------

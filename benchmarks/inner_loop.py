@@ -5,8 +5,12 @@ Both trees run the same command, the quick start's training work (7 objectives x
 12 epochs; evaluation cut to one episode, which the figure leaves out), ``mpo bench`` reading the same
 cached datasets, in the order baseline, current, current, baseline (so a drift in the machine's load
 cancels). Each run's ``results.json`` gives the agents trained per minute of training time; the ratio
-is current / baseline, and the tables of both are compared cell by cell (the speed-ups are meant to
-leave results unchanged).
+is current / baseline. The trees' trained weights are compared cell by cell: the hand-written
+derivatives of the policy's swish and Gaussian head (bench_mujoco/policy.py) change gradients in their
+last bits, which training grows, so the figure is |current - baseline| / |baseline - start|, the share
+of what training moved that differs. The 1-episode returns are printed too, but evaluation's chaotic
+rollouts make any weight difference a different episode; the returns are compared properly over the
+quick start's 20 episodes x 5 agents in docs/bench.md.
 
     python benchmarks/inner_loop.py [--baseline 6e13c30] [--settings base] [--rounds 2]
 """
@@ -42,7 +46,35 @@ def run_tree(tree: Path, out: Path, settings: list[str], cache: Path) -> dict:
         raise SystemExit(f"{tree}: mpo bench failed\n{p.stderr[-3000:]}")
     res = json.loads((out / "results.json").read_text())
     return {"wall_s": round(time.time() - t0, 1), **res["timing_this_session"],
-            "cells": {(c["setting"], c["objective"]): c["mean"] for c in res["cells"]}}
+            "cells": {(c["setting"], c["objective"]): c["mean"] for c in res["cells"]},
+            "params": {str(f.parent.relative_to(out)): _policy_vector(f) for f in out.glob("cells/*/*/params.safetensors")}}
+
+
+def _policy_vector(path: Path):
+    """All agents' trained MLP weights of a cell, as one vector."""
+    import numpy as np
+    from safetensors.numpy import load_file
+
+    t = load_file(str(path))
+    return np.concatenate([t[k].ravel() for k in sorted(t) if k.startswith("policy/")]).astype(np.float64)
+
+
+def parameter_differences(base: dict, cur: dict) -> dict:
+    """Per cell: |current - baseline| / |baseline - start| over the agents' trained weights, the share of
+    what training moved that differs between the trees (0: identical; rounding differences in the
+    gradients grow through 12 epochs of Adam, and evaluation's chaotic rollouts grow them into
+    different episodes, so a 1-episode return difference says nothing)."""
+    import numpy as np
+    from safetensors.numpy import load_file
+
+    t = load_file(str(ROOT / "bench_mujoco" / "experts" / "ant_original" / "policy.safetensors"))
+    start = np.concatenate([t[k].ravel() for k in sorted(t) if k.startswith("policy/")]).astype(np.float64)
+    out = {}
+    for cell, b in base.items():
+        if cell in cur:
+            moved = np.linalg.norm(b - np.tile(start, b.size // start.size))
+            out[cell] = float(f"{np.linalg.norm(cur[cell] - b) / moved:.3g}")
+    return out
 
 
 def main(argv=None) -> int:
@@ -81,7 +113,9 @@ def main(argv=None) -> int:
         "agents_per_minute": {"baseline": round(mean("baseline"), 2), "current": round(mean("current"), 2)},
         "ratio": round(mean("current") / mean("baseline"), 3),
         "per_run": {k: [r["agents_trained_per_minute"] for r in v] for k, v in runs.items()},
-        "return_difference_current_minus_baseline": diffs, "machine": platform.processor() or platform.machine(),
+        "return_difference_current_minus_baseline": diffs,
+        "parameter_difference_over_training_step": parameter_differences(runs["baseline"][0]["params"],
+                                                                         runs["current"][0]["params"]), "machine": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
     }, indent=1))
     return 0

@@ -81,6 +81,7 @@ class Spec:
     needs_lengths: bool = False
     needs_progress: bool = False
     two_step: bool = False  # trained after an SFT stage in the thesis (section 4.2): DPO, IPO, SimPO, R-DPO, ...
+    chosen_only: bool = False  # the loss never reads the rejected log-likelihood (SFT): trainers may skip its gradient
     doc: str = ""
 
 
@@ -205,7 +206,7 @@ SPECS: dict[str, Spec] = {
     s.name: s
     for s in [
         Spec("sft", "-lw", "supervised fine-tuning on the chosen", _sft,
-             {"length_normalize": LENGTH_NORMALIZE, "sft_normalize": SFT_NORMALIZE}),
+             {"length_normalize": LENGTH_NORMALIZE, "sft_normalize": SFT_NORMALIZE}, chosen_only=True),
         Spec("dpo", "-log sigmoid(beta (Dw - Dl))", "Rafailov et al. 2023", _dpo,
              {"beta": _pos(0.1, "inverse temperature"), "length_normalize": LENGTH_NORMALIZE}, needs_reference=True,
              two_step=True),
@@ -382,6 +383,11 @@ class Objective:
     @property
     def needs_progress(self) -> bool:
         return self.spec.needs_progress
+
+    @property
+    def chosen_only(self) -> bool:
+        """The loss reads the chosen log-likelihood alone (SFT): the rejected one needs no gradient."""
+        return self.spec.chosen_only
 
     def __call__(self, batch: PairBatch):
         """Per-pair loss to minimise, shape (B,), in the inputs' array type."""

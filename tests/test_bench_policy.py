@@ -73,6 +73,74 @@ def test_stochastic_actions_follow_tanh_normal():
     np.testing.assert_allclose(a, np.tanh(raw))
 
 
+def _log_prob_by_autodiff(jnp, params, obs, raw, config):
+    """log_prob written out with plain jnp operations, for autodiff to differentiate."""
+    x = (obs - params["normalizer/mean"]) / params["normalizer/std"]
+    n = len(config.hidden)
+    for i in range(n + 1):
+        x = x @ params[f"policy/hidden_{i}/kernel"] + params[f"policy/hidden_{i}/bias"]
+        if i < n:
+            x = 0.5 * x * (1.0 + jnp.tanh(0.5 * x))
+    loc, s = x[..., : config.action_size], x[..., config.action_size:]
+    scale = jnp.logaddexp(s, 0.0) + config.min_std
+    z = (raw - loc) / scale
+    log_det = 2.0 * (np.log(2.0) - raw - jnp.logaddexp(-2.0 * raw, 0.0))
+    return jnp.sum(-0.5 * z * z - jnp.log(scale) - 0.5 * np.log(2.0 * np.pi) - log_det, axis=-1)
+
+
+def test_jax_log_prob_derivatives_match_autodiff_in_float64():
+    """The swish's and the Gaussian head's hand-written derivatives (policy._jax_rules) against
+    autodiff of the same formula, in float64, for parameters, observations and stored actions."""
+    jax = pytest.importorskip("jax")
+    import jax.numpy as jnp
+
+    from bench_mujoco import policy as pol
+
+    config = pol.PolicyConfig(obs_size=6, action_size=3)
+    rng = np.random.default_rng(0)
+    with jax.enable_x64(True):
+        params = {k: jnp.asarray(v, jnp.float64) * (3.0 if "kernel" in k else 1.0)
+                  for k, v in pol.init_params(config, seed=1).items()}
+        params["normalizer/std"] = jnp.full(6, 0.7)
+        obs = jnp.asarray(rng.normal(size=(50, 6)) * 4.0)
+        raw = jnp.asarray(rng.normal(size=(50, 3)) * 2.0)
+
+        def total(f):
+            return lambda p, o, r: jnp.sum(f(jnp, p, o, r, config) * jnp.linspace(-1.0, 2.0, 50))
+
+        ours = jax.grad(total(pol.log_prob), argnums=(0, 1, 2))(params, obs, raw)
+        ref = jax.grad(total(_log_prob_by_autodiff), argnums=(0, 1, 2))(params, obs, raw)
+        np.testing.assert_allclose(pol.log_prob(jnp, params, obs, raw, config),
+                                   _log_prob_by_autodiff(jnp, params, obs, raw, config), rtol=1e-14)
+        for k in ref[0]:
+            if k.startswith("policy/"):
+                # sums of terms of both signs: compare at the scale of the largest entry
+                np.testing.assert_allclose(ours[0][k], ref[0][k], rtol=1e-10, atol=1e-12 * np.abs(ref[0][k]).max(),
+                                           err_msg=k)
+        np.testing.assert_allclose(ours[1], ref[1], rtol=1e-10, atol=1e-12 * np.abs(ref[1]).max())
+        np.testing.assert_allclose(ours[2], ref[2], rtol=1e-10, atol=1e-12 * np.abs(ref[2]).max())
+
+
+def test_jax_log_prob_value_is_the_numpy_formula_and_gradients_stay_finite():
+    """float32 JAX log_prob equals the formula's value (the rules change derivatives only), and its
+    gradient is finite where the pre-activations and the scale's logit are extreme."""
+    jax = pytest.importorskip("jax")
+    import jax.numpy as jnp
+
+    from bench_mujoco import policy as pol
+
+    config = pol.PolicyConfig(obs_size=4, action_size=2)
+    params = {k: jnp.asarray(v) for k, v in pol.init_params(config, seed=2).items()}
+    params["policy/hidden_0/kernel"] = params["policy/hidden_0/kernel"] * 200.0  # swish inputs of +-1e3
+    params["policy/hidden_4/bias"] = jnp.asarray([0.0, 0.0, -90.0, 60.0], jnp.float32)  # scale min_std / huge
+    obs = jnp.asarray(np.random.default_rng(1).normal(size=(64, 4)), jnp.float32)
+    raw = jnp.asarray(np.random.default_rng(2).normal(size=(64, 2)) * 3.0, jnp.float32)
+    np.testing.assert_allclose(pol.log_prob(jnp, params, obs, raw, config),
+                               _log_prob_by_autodiff(jnp, params, obs, raw, config), rtol=1e-6)
+    g = jax.grad(lambda p: jnp.sum(pol.log_prob(jnp, p, obs, raw, config)))(params)
+    assert all(bool(jnp.all(jnp.isfinite(v))) for v in g.values())
+
+
 def test_checkpoint_round_trip_and_format_errors(tmp_path):
     from bench_mujoco import policy as pol
 

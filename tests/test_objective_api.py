@@ -52,6 +52,21 @@ def test_needs_flags():
     assert [n for n in mpo.list_objectives() if mpo.objective(n).needs_progress] == ["ta_mpo"]
 
 
+@pytest.mark.parametrize("name", mpo.list_objectives())
+def test_chosen_only_means_no_gradient_reaches_the_rejected(name):
+    """``chosen_only`` lets a trainer skip the rejected trajectories' backward pass (the bench does), so
+    it must hold exactly: no gradient to the rejected log-likelihood, for every option of the objective."""
+    batch = random_batch(seed=5, size=64, low=-400.0, high=-0.05)
+    variants = [{}, {"length_normalize": True}] if "length_normalize" in mpo.objective(name).spec.params else [{}]
+    for extra in variants:
+        obj = mpo.objective(name, **{**SAMPLE_HP[name], **extra})
+        _, gl = _grads(obj, batch)
+        if obj.chosen_only:
+            assert np.all(gl == 0.0), (name, extra)
+        else:
+            assert np.any(gl != 0.0), (name, extra)
+
+
 def test_list_objectives_has_every_name():
     want = {"sft", "dpo", "ipo", "cpo", "orpo", "rdpo", "simpo", "rrhf", "slic", "lpo", "kto", "fdpo", "mpo_2s",
             "mpo_1s", "ta_mpo"}
