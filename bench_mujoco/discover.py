@@ -17,7 +17,9 @@ with the objective at its point, and its fitness is that agent's mean return ove
    objective file, its gradient landscape with the training pairs, the fitness curve;
 4. the comparison: the answer retrained with fresh agent seeds and evaluation starts beside the
    baselines, on every comparison setting, by ``mpo bench`` (Table 1's layout), and whether it beats
-   the best baseline on its own setting by more than two combined standard errors.
+   the best baseline on its own setting by more than two combined standard errors. With
+   ``comparison.tuning``, each baseline's numeric hyper-parameters are first searched the same way
+   (the found objective's budget by default), and the comparison trains the tuned values.
 
 Run folder (``output_dir``):
     resolved_recipe.yaml, run.json   the recipe as run, versions, seed, machine (``mpo.run_folder``)
@@ -28,8 +30,10 @@ Run folder (``output_dir``):
     search/objectives/gen_NNNN.json  the strategy's mean after each generation, as an objective file
     objective.json                   the answer (``mpo.load_objective``; ``objective: {file: ...}`` in recipes)
     fitness.png, landscape.png       the fitness curve; the answer's landscape beside the start's
+    tuning/<setting>/<row>/          with comparison.tuning: each baseline's coefficient search (a run folder)
+    tuning.json                      each baseline's start and tuned values per setting, and its budget
     comparison/                      a bench run folder (table.md, plot.png, results.json, ...)
-    table.md                         the comparison's table and the verdict
+    table.md                         the comparison's table, the verdict and every row's tuning budget
     DONE                             written last
 
 Interrupted, the same command resumes: from the last finished generation (ending where an
@@ -90,6 +94,8 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     fitness = make_fitness(r, space, p.data, p.config, p.start, p.task, folder.path / "search" / "members")
     result = _search(r, space, fitness, folder.path / "search")
     search_s = sum(g["wall_s"] for g in result.generations)  # every session's, when resumed
+    # The baselines' tuning searches (comparison.tuning) need every process, as the search did.
+    tuned = tune_baselines(r, folder, source, writer) if r.comparison is not None else {}
     if not writer:
         return folder.path
 
@@ -102,22 +108,70 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     plot_landscape({"start: " + space.describe(): space.base, "found: " + _short(space, result.mean): found},
                    p.start_logps, folder.file("landscape.png"))
 
-    # 4. The comparison, with fresh seeds.
+    # 4. The comparison, with fresh seeds, after the baselines' tuning (if asked for).
     verdict = None
     if r.comparison is not None:
         from .runner import run as bench_run
 
-        bench = comparison_recipe(r, str(folder.file("objective.json").resolve()), str(folder.file("comparison")))
+        bench = comparison_recipe(r, str(folder.file("objective.json").resolve()), str(folder.file("comparison")),
+                                  {label: {s: v["tuned"] for s, v in by.items()} for label, by in tuned.items()})
         from .recipe import recipe_from_dict
 
         bench_dir = bench_run(recipe_from_dict(bench, f"{source}: comparison"), source=f"{source}: comparison")
         results = json.loads((bench_dir / "results.json").read_text())
         verdict = judge(results, r.setting.name, discovered_label(r))
-        write_text_atomic(folder.file("table.md"), (bench_dir / "table.md").read_text() + "\n" + verdict["text"] + "\n")
+        budget = budget_text(r, tuned)
+        write_text_atomic(folder.file("table.md"),
+                          (bench_dir / "table.md").read_text() + "\n" + verdict["text"] + "\n\n" + budget + "\n")
     folder.finish(generations=len(result.generations), search_s=round(search_s, 1), objective="objective.json",
                   found=space.describe(result.mean) if space.kind == "coefficients" else space.base.name,
                   verdict=None if verdict is None else {k: v for k, v in verdict.items() if k != "text"})
     return folder.path
+
+
+def tune_baselines(r: DiscoverRecipe, folder: RunFolder, source, writer: bool = True) -> dict:
+    """``comparison.tuning``: one coefficient search per baseline row and tuned setting, each a
+    discovery run of its own (resumable, under ``tuning/``); returns and writes ``tuning.json``:
+    {label: {setting: {start, tuned, runs, last generation's mean fitness, folder}}}. Empty without
+    tuning, and on processes other than the writer (which only take part in the searches)."""
+    from mpo.objective_file import load_objective
+
+    from .discover_recipe import recipe_from_dict, tuning_recipes
+
+    out: dict = {}
+    for label, setting, recipe in tuning_recipes(r, str(folder.path), source or "<recipe>"):
+        where = f"{source}: comparison.tuning ({label} on {setting})"
+        sub = recipe_from_dict(recipe, where)
+        sub_dir = run(sub, source=where)
+        if not writer:
+            continue
+        names = sub.search.coefficients
+        found = load_objective(sub_dir / "objective.json")
+        last = read_generations(sub_dir)[-1]
+        out.setdefault(label, {})[setting] = {
+            "start": {k: sub.search.objective.params.get(k) for k in names},
+            "tuned": {k: found.params[k] for k in names},
+            "runs": sub.strategy.population * sub.generations, "last_generation_mean_fitness": last.get("mean"),
+            "folder": str(sub_dir.relative_to(folder.path))}
+    if out and writer:
+        folder.write_json("tuning.json", out)
+    return out
+
+
+def budget_text(r: DiscoverRecipe, tuned: dict) -> str:
+    """What each row's hyper-parameters cost: the found objective's search and each baseline's tuning."""
+    runs = r.strategy.population * r.generations
+    lines = [f"Tuning budgets: the found objective, {runs} training runs of search on {r.setting.name}."]
+    if not tuned:
+        lines.append("The baselines were not tuned here (their values as written in the recipe).")
+    for label, by in tuned.items():
+        for setting, v in by.items():
+            vals = ", ".join(f"{k} {v['start'][k]:.4g} -> {v['tuned'][k]:.4g}" for k in v["tuned"])
+            lines.append(f"- {label} on {setting}: {v['runs']} training runs ({vals}).")
+    untuned = [b.label for b in r.comparison.baselines if b.label not in tuned]
+    if tuned and untuned:
+        lines.append(f"- Not tuned (no numeric hyper-parameters): {', '.join(untuned)}.")
+    return "\n".join(lines)
 
 
 def prepare(r: DiscoverRecipe, source: str | None = None):

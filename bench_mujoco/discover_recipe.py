@@ -55,6 +55,28 @@ class SearchSpec:
 
 
 @dataclass
+class TuningSpec:
+    """An equal tuning budget for the baselines (``comparison.tuning``). Each baseline row with numeric
+    hyper-parameters is searched like the found objective was: the strategy (default: the search's)
+    over a coefficient space of those hyper-parameters (default: every numeric one that is not 0),
+    ``strategy.population`` members for ``generations`` generations (default: the search's, so each
+    row gets the found objective's budget of population x generations training runs), on each setting
+    in ``settings`` (default: the search's), with agents seeded by ``seed`` (neither the search's
+    nor the comparison's). The comparison then trains every row at its tuned values (the strategy's
+    final mean, per setting) with the comparison's fresh seeds."""
+
+    generations: int | None = None
+    settings: list[str] | None = None  # names of comparison settings
+    coefficients: dict[str, list[str]] = field(default_factory=dict)  # per baseline label
+    strategy: StrategySpec | None = None
+    seed: int = 2
+
+    def __post_init__(self):
+        if self.generations is not None and self.generations < 1:
+            raise ConfigError(f"generations: expected a positive integer or null, got {self.generations}")
+
+
+@dataclass
 class ComparisonSpec:
     """The honest result: the found objective retrained with fresh agent seeds and evaluation starts,
     beside ``baselines``, on ``settings`` (default: the search's), as a bench run (Table 1's layout)."""
@@ -64,6 +86,7 @@ class ComparisonSpec:
     agents: int = 25
     episodes: int = 100
     seed: int = 1  # agents' shuffling and evaluation starts; the datasets stay the search's
+    tuning: TuningSpec | None = None  # null: the baselines as written
 
     def __post_init__(self):
         if self.agents < 2 or self.episodes < 1:
@@ -122,25 +145,70 @@ def discovered_label(r: DiscoverRecipe) -> str:
     return f"discovered on {r.setting.name}"
 
 
-def comparison_recipe(r: DiscoverRecipe, objective_file: str, output_dir: str) -> dict:
+def comparison_recipe(r: DiscoverRecipe, objective_file: str, output_dir: str, tuned: Mapping | None = None) -> dict:
     """The bench recipe (as data) of the comparison: baselines and the found objective, fresh seeds,
-    the search's datasets."""
+    the search's datasets. ``tuned``: {label: {setting: {hyper-parameter: value}}} from the tuning,
+    which become the rows' ``setting_params``."""
     c = r.comparison
     settings = c.settings or [r.setting]
     stages = [core.to_dict(st) for st in r.search.stages] if r.search.stages else None
     row = {"label": discovered_label(r), "file": objective_file}
     if stages:
         row["stages"] = stages
+    baselines = []
+    for b in c.baselines:
+        d = core.to_dict(b)
+        for setting, values in (tuned or {}).get(b.label, {}).items():
+            d.setdefault("setting_params", {})
+            d["setting_params"][setting] = {**b.params, **b.setting_params.get(setting, {}), **values}
+        baselines.append(d)
     return {
         "kind": "mujoco", "name": f"{r.name}-comparison", "description": f"{r.name}: fresh-seed comparison",
         "task": r.task, "task_params": dict(r.task_params), "agents": core.to_dict(r.agents),
         "dataset": {**core.to_dict(r.dataset), "seed": r.dataset.seed if r.dataset.seed is not None else r.seed},
         "settings": [core.to_dict(s) for s in settings],
-        "objectives": [core.to_dict(b) for b in c.baselines] + [row],
+        "objectives": baselines + [row],
         "training": {**core.to_dict(r.training), "agents": c.agents},
         "evaluation": {**core.to_dict(r.fitness), "episodes": c.episodes, "reference_agents": True},
         "output_dir": output_dir, "nthread": r.nthread, "seed": c.seed,
     }
+
+
+def tuning_recipes(r: DiscoverRecipe, run_dir: str, source: str = "<recipe>") -> list[tuple[str, str, dict]]:
+    """[(baseline label, setting name, discovery recipe as data), ...]: one coefficient search per
+    baseline row with numeric hyper-parameters and tuned setting (``comparison.tuning``), each its own
+    run folder under ``<run_dir>/tuning/<setting>/<row>``; a row with none to tune (SFT) has none."""
+    from .recipe import objective_folder
+
+    c = r.comparison
+    t = c.tuning if c is not None else None
+    if t is None:
+        return []
+    settings = {s.name: s for s in (c.settings or [r.setting])}
+    out = []
+    for name in t.settings or [r.setting.name]:
+        setting = settings[name]
+        for i, b in enumerate(c.baselines):
+            params = {**b.params, **b.setting_params.get(name, {})}
+            obj = core.objective_from_spec(b, source, f"comparison.baselines.{i}", params)
+            names = t.coefficients.get(b.label)
+            if names is None:  # every numeric hyper-parameter a log-space search can start from
+                names = [k for k, d in obj.spec.params.items()
+                         if d.kind == "real" or (d.kind in ("positive", "nonneg") and obj.params[k] > 0)]
+            if not names:
+                continue
+            spec = {"params": {k: obj.params[k] for k in obj.spec.params if k in params or k in names}}
+            spec.update({"name": b.name} if b.name is not None else {"file": b.file})
+            recipe = {**core.to_dict(r), "name": f"{r.name}-tuning-{name}-{objective_folder(b.label)}",
+                      "setting": core.to_dict(setting), "comparison": None, "seed": t.seed,
+                      "search": {"space": "coefficients", "objective": spec, "coefficients": list(names),
+                                 **({"stages": [core.to_dict(st) for st in b.stages]} if b.stages else {})},
+                      "generations": t.generations or r.generations,
+                      "output_dir": f"{run_dir}/tuning/{name}/{objective_folder(b.label)}"}
+            if t.strategy is not None:
+                recipe["strategy"] = core.to_dict(t.strategy)
+            out.append((b.label, name, recipe))
+    return out
 
 
 def recipe_from_dict(data: Mapping, source: str = "recipe") -> DiscoverRecipe:
@@ -175,7 +243,30 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> DiscoverRecipe:
         labels = [b.label for b in r.comparison.baselines]
         if discovered_label(r) in labels:
             raise fail(source, "comparison.baselines", f"{discovered_label(r)!r} is the found objective's row label")
+        if r.comparison.tuning is not None:
+            _check_tuning(r, labels, source)
     return r
+
+
+def _check_tuning(r: DiscoverRecipe, labels: list[str], source: str) -> None:
+    """``comparison.tuning`` names real settings and rows, keeps its seed apart, and every tuning
+    search it implies validates (so a bad coefficient name fails now, not after the search)."""
+    t, c = r.comparison.tuning, r.comparison
+    names = [s.name for s in (c.settings or [r.setting])]
+    for s in t.settings or []:
+        if s not in names:
+            raise fail(source, "comparison.tuning.settings", f"no comparison setting {s!r}; the settings are {names}")
+    for label in t.coefficients:
+        if label not in labels:
+            raise fail(source, "comparison.tuning.coefficients", f"no baseline labelled {label!r}; the baselines are {labels}")
+    if t.seed in (r.seed, c.seed):
+        raise fail(source, "comparison.tuning.seed", f"{t.seed} is the search's or the comparison's seed "
+                                                     f"({r.seed}, {c.seed}): tuning needs agents of its own")
+    for label, setting, recipe in tuning_recipes(r, "<run>", source):
+        try:
+            recipe_from_dict(recipe, source)
+        except ConfigError as e:
+            raise fail(source, "comparison.tuning", f"tuning {label!r} on {setting!r}: {str(e).removeprefix(f'{source}: ')}") from None
 
 
 def resolved(r: DiscoverRecipe, source: str | None = None) -> DiscoverRecipe:

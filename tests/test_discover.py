@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 import mpo
 from mpo.errors import ConfigError
@@ -181,6 +182,11 @@ def test_shipped_discovery_recipes_validate():
     ("search.stages=[{objective: sft, epochs: 2}]", "no stage trains the candidate"),
     ("comparison.baselines=[{label: X, name: dpx}]", "comparison"),
     ("generations=0", "generations"),
+    ("comparison.tuning={settings: [base]}", "comparison.tuning.settings.*no comparison setting 'base'"),
+    ("comparison.tuning={coefficients: {DPX: [beta]}}", "comparison.tuning.coefficients.*DPX"),
+    ("comparison.tuning={coefficients: {DPO: [bta]}}", "comparison.tuning.*'DPO' on 'noisy-0.3'.*bta"),
+    ("comparison.tuning={seed: 1}", "comparison.tuning.seed"),
+    ("comparison.tuning={generations: 0}", "generations"),
 ])
 def test_bad_discovery_recipes_are_refused_naming_the_key(override, match):
     with pytest.raises(ConfigError, match=match):
@@ -239,6 +245,31 @@ def test_toy_search_writes_a_complete_run_folder(toy_run):
 
 
 @pytest.mark.slow
+@pytest.mark.slow
+def test_baselines_tuned_with_a_stated_budget_before_the_comparison(toy_run, tmp_path):
+    """comparison.tuning: DPO's beta is searched like the found objective (population x generations
+    runs, its own seed and run folder), SFT has nothing to tune; the comparison trains the tuned beta
+    on the tuned setting, and the table states every row's budget."""
+    from bench_mujoco import discover
+
+    out = tmp_path / "tuned"
+    discover.run(load(TOY, [f"output_dir={out}", f"dataset.cache_dir={toy_run.parent / 'cache'}",
+                            "comparison.tuning={generations: 1}"], kind="discover"), source=str(TOY))
+    tuning = json.loads((out / "tuning.json").read_text())
+    assert set(tuning) == {"DPO"} and set(tuning["DPO"]) == {"noisy-0.3"}
+    dpo = tuning["DPO"]["noisy-0.3"]
+    assert dpo["runs"] == 4 and dpo["start"] == {"beta": 0.1} and dpo["tuned"]["beta"] != 0.1
+    sub = out / dpo["folder"]
+    assert (sub / "DONE").exists() and "seed: 2" in (sub / "resolved_recipe.yaml").read_text()
+    assert mpo.load_objective(sub / "objective.json").params["beta"] == pytest.approx(dpo["tuned"]["beta"])
+    bench = yaml.safe_load((out / "comparison" / "resolved_recipe.yaml").read_text())
+    row = next(o for o in bench["objectives"] if o["label"] == "DPO")
+    assert row["setting_params"]["noisy-0.3"]["beta"] == pytest.approx(dpo["tuned"]["beta"])
+    table = (out / "table.md").read_text()
+    assert "the found objective, 8 training runs" in table and "DPO on noisy-0.3: 4 training runs" in table
+    assert "Not tuned (no numeric hyper-parameters): SFT" in table
+
+
 def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch):
     """Killed after its first generation, the search resumes and ends where an uninterrupted one ends."""
     from bench_mujoco import discover
