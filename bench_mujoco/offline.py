@@ -122,6 +122,9 @@ def _pair_logps(params, data, idx, config, together: bool = True):
 
 XLA_CPU_ISA = "AVX2"  # what XLA:CPU compiles for on x86-64 (AVX-512 hosts would otherwise differ)
 XLA_CPU_THREADS = 2  # XLA:CPU's thread-pool size: its sums depend on it (1, 2 and 4 give three results)
+# XLA:CPU hands some reductions to YNNPACK (the log-density's sum over action dimensions), whose
+# kernels are chosen at run time from the CPU's features, past xla_cpu_max_isa: XLA's own code for them
+XLA_CPU_NO_YNN = "--xla_cpu_experimental_ynn_fusion_type=-dot,-eltwise,-reduce"
 
 
 def _host_has(feature: str) -> bool:
@@ -141,7 +144,9 @@ def pin_xla_cpu(isa: str = XLA_CPU_ISA, threads: int = XLA_CPU_THREADS) -> dict:
 
     Before JAX's CPU backend starts (it reads both variables then): append ``--xla_cpu_max_isa=<isa>``
     to ``XLA_FLAGS`` on an x86-64 host that has ``isa``, unless ``XLA_FLAGS`` names a
-    ``xla_cpu_max_isa`` already; set ``PJRT_NPROC=<threads>`` unless ``PJRT_NPROC`` or ``NPROC`` is
+    ``xla_cpu_max_isa`` already; append ``XLA_CPU_NO_YNN`` (XLA's own code instead of YNNPACK's
+    run-time-dispatched kernels) unless it names a YNN fusion setting; set ``PJRT_NPROC=<threads>``
+    unless ``PJRT_NPROC`` or ``NPROC`` is
     set. Once the backend has started nothing can change, and this only reports. Returns what is in
     effect (``metrics.json`` of every cell records it). Set ``PJRT_NPROC`` yourself to use more cores,
     at the price of results that match only runs with the same thread count."""
@@ -155,12 +160,16 @@ def pin_xla_cpu(isa: str = XLA_CPU_ISA, threads: int = XLA_CPU_THREADS) -> dict:
         flags = os.environ.get("XLA_FLAGS", "")
         if ("xla_cpu_max_isa" not in flags and platform.machine().lower() in ("x86_64", "amd64")
                 and _host_has(isa)):
-            os.environ["XLA_FLAGS"] = f"{flags} --xla_cpu_max_isa={isa}".strip()
+            os.environ["XLA_FLAGS"] = flags = f"{flags} --xla_cpu_max_isa={isa}".strip()
+        if "ynn_fusion_type" not in flags:
+            os.environ["XLA_FLAGS"] = f"{flags} {XLA_CPU_NO_YNN}".strip()
         if "PJRT_NPROC" not in os.environ and "NPROC" not in os.environ:
             os.environ["PJRT_NPROC"] = str(int(threads))
     flags = os.environ.get("XLA_FLAGS", "")
     max_isa = next((f.split("=", 1)[1] for f in flags.split() if f.startswith("--xla_cpu_max_isa=")), None)
-    out = {"max_isa": max_isa, "threads": os.environ.get("PJRT_NPROC", os.environ.get("NPROC")),
+    ynn = next((f.split("=", 1)[1] for f in flags.split() if f.startswith("--xla_cpu_experimental_ynn_fusion_type=")),
+               None)
+    out = {"max_isa": max_isa, "ynn_fusion_type": ynn, "threads": os.environ.get("PJRT_NPROC", os.environ.get("NPROC")),
            "set_before_backend_start": not started}
     if started:
         log.debug("JAX's backend started before pin_xla_cpu: XLA:CPU may run with the host's ISA and threads (%s)", out)

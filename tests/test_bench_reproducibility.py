@@ -185,7 +185,33 @@ def test_trained_weights_do_not_depend_on_the_cpus_the_process_sees():
     assert wide["xla_cpu"]["threads"] == "2" and wide["xla_cpu"]["set_before_backend_start"]
     if X86_AVX and "avx2" in Path("/proc/cpuinfo").read_text():
         assert wide["xla_cpu"]["max_isa"] == "AVX2"
+    assert wide["xla_cpu"]["ynn_fusion_type"] == "-dot,-eltwise,-reduce"
     assert narrow["sha"] == wide["sha"]
+
+
+def test_training_program_has_no_run_time_dispatched_library_kernels():
+    """Under the pin (conftest pins the test process as every command does), the epoch program is
+    XLA's own code, capped at XLA_CPU_ISA: no YNNPACK fusion, whose kernels follow the CPU's features
+    at run time (unpinned, the log-density's sum over action dimensions went to YNNPACK, and the
+    trained weights changed with it)."""
+    jax = pytest.importorskip("jax")
+    import jax.numpy as jnp
+
+    import mpo
+    from bench_mujoco import offline
+    from bench_mujoco.policy import PolicyConfig, init_params
+
+    config = PolicyConfig(obs_size=27, action_size=8)  # the Ant's sizes: YNNPACK takes the sum at this scale
+    rng = np.random.default_rng(0)
+    data = {f"{k}_{s}": jnp.asarray(rng.standard_normal((4, 1000, d)), jnp.float32)
+            for k, d in (("obs", 27), ("raw", 8)) for s in "cr"}
+    data.update(len_c=jnp.full(4, 1000, jnp.int32), len_r=jnp.full(4, 900, jnp.int32))
+    train, fixed = offline.split_params({k: jnp.asarray(v) for k, v in
+                                         offline.initial_params(config, 2, init_params(config, seed=1), 0).items()})
+    fn = offline.make_epoch_fn(mpo.objective("cpo"), config, offline.OptimizerSettings(), 4, False)
+    text = fn.lower(train, fixed, fn.init_opt(train), jax.random.split(jax.random.PRNGKey(0), 2), None, data, 0,
+                    2).compile().as_text()
+    assert "__ynn_fusion" not in text and "xnn" not in text.lower()
 
 
 def test_pin_xla_cpu_respects_the_users_choice():
@@ -193,5 +219,6 @@ def test_pin_xla_cpu_respects_the_users_choice():
     code = ("import json; from bench_mujoco.offline import pin_xla_cpu; "
             "print(json.dumps(pin_xla_cpu()))")
     mine = json.loads(_run("import os; os.environ['PJRT_NPROC'] = '7'; "
-                           "os.environ['XLA_FLAGS'] = '--xla_cpu_max_isa=SSE4_2'\n" + code))
-    assert mine["threads"] == "7" and mine["max_isa"] == "SSE4_2"
+                           "os.environ['XLA_FLAGS'] = '--xla_cpu_max_isa=SSE4_2 "
+                           "--xla_cpu_experimental_ynn_fusion_type=reduce'\n" + code))
+    assert mine["threads"] == "7" and mine["max_isa"] == "SSE4_2" and mine["ynn_fusion_type"] == "reduce"
