@@ -58,7 +58,8 @@ class SearchSpec:
 class TuningSpec:
     """An equal tuning budget for the baselines (``comparison.tuning``). Each baseline row with numeric
     hyper-parameters is searched like the found objective was: the strategy (default: the search's)
-    over a coefficient space of those hyper-parameters (default: every numeric one that is not 0),
+    over a coefficient space of those hyper-parameters (default: every numeric one, a positive one
+    only if it is above 0, as it is searched in log space),
     ``strategy.population`` members for ``generations`` generations (default: the search's, so each
     row gets the found objective's budget of population x generations training runs), on each setting
     in ``settings`` (default: the search's), with agents seeded by ``seed`` (neither the search's
