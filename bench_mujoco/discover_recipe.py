@@ -161,7 +161,7 @@ def comparison_recipe(r: DiscoverRecipe, objective_file: str, output_dir: str, t
         d = core.to_dict(b)
         for setting, values in (tuned or {}).get(b.label, {}).items():
             d.setdefault("setting_params", {})
-            d["setting_params"][setting] = {**b.params, **b.setting_params.get(setting, {}), **values}
+            d["setting_params"][setting] = {**b.params_at(setting), **values}
         baselines.append(d)
     return {
         "kind": "mujoco", "name": f"{r.name}-comparison", "description": f"{r.name}: fresh-seed comparison",
@@ -179,6 +179,8 @@ def tuning_recipes(r: DiscoverRecipe, run_dir: str, source: str = "<recipe>") ->
     """[(baseline label, setting name, discovery recipe as data), ...]: one coefficient search per
     baseline row with numeric hyper-parameters and tuned setting (``comparison.tuning``), each its own
     run folder under ``<run_dir>/tuning/<setting>/<row>``; a row with none to tune (SFT) has none."""
+    from mpo.search_space import SearchSpace
+
     from .recipe import objective_folder
 
     c = r.comparison
@@ -190,12 +192,11 @@ def tuning_recipes(r: DiscoverRecipe, run_dir: str, source: str = "<recipe>") ->
     for name in t.settings or [r.setting.name]:
         setting = settings[name]
         for i, b in enumerate(c.baselines):
-            params = {**b.params, **b.setting_params.get(name, {})}
+            params = b.params_at(name)
             obj = core.objective_from_spec(b, source, f"comparison.baselines.{i}", params)
             names = t.coefficients.get(b.label)
-            if names is None:  # every numeric hyper-parameter a log-space search can start from
-                names = [k for k, d in obj.spec.params.items()
-                         if d.kind == "real" or (d.kind in ("positive", "nonneg") and obj.params[k] > 0)]
+            if names is None:
+                names = SearchSpace.startable(obj)
             if not names:
                 continue
             spec = {"params": {k: obj.params[k] for k in obj.spec.params if k in params or k in names}}

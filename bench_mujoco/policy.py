@@ -138,9 +138,13 @@ def log_prob(xp, params, obs, raw_action, config: PolicyConfig):
 
 def _normal_logpdf_value(xp, loc, s, raw_action, min_std):
     """log N(raw_action; loc, scale) + log sqrt(2 pi), with scale = softplus(s) + min_std."""
-    scale = _softplus(xp, s) + min_std
-    z = (raw_action - loc) / scale
+    scale, z = _scale_and_z(xp, loc, s, raw_action, min_std)
     return -0.5 * z * z - xp.log(scale)
+
+
+def _scale_and_z(xp, loc, s, raw_action, min_std):
+    scale = _softplus(xp, s) + min_std
+    return scale, (raw_action - loc) / scale
 
 
 _JAX_RULES = None
@@ -183,8 +187,7 @@ def _jax_rules():
         def _fwd(out, raw_action, min_std):
             a = raw_action.shape[-1]
             loc, s = out[..., :a], out[..., a:]
-            scale = _softplus(jnp, s) + min_std
-            z = (raw_action - loc) / scale
+            scale, z = _scale_and_z(jnp, loc, s, raw_action, min_std)
             return -0.5 * z * z - jnp.log(scale), (z / scale, (z * z - 1.0) / scale * jax.nn.sigmoid(s))
 
         def _bwd(min_std, residuals, g):

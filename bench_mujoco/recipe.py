@@ -94,6 +94,10 @@ class RowSpec(ObjectiveSpec):
         if not re.fullmatch(r"[^/\\\n]{1,80}", self.label):
             raise ConfigError(f"label: 1-80 characters without '/', got {self.label!r}")
 
+    def params_at(self, setting: str) -> dict[str, Any]:
+        """The row's hyper-parameters on ``setting``: ``params`` with that setting's overrides on top."""
+        return {**self.params, **self.setting_params.get(setting, {})}
+
 
 @dataclass
 class InnerRunSpec:
@@ -185,7 +189,7 @@ def objective_folder(label: str) -> str:
 
 
 def _objective(spec: RowSpec, setting: str, source: str, where: str) -> "mpo.Objective":
-    params = {**spec.params, **spec.setting_params.get(setting, {})}
+    params = spec.params_at(setting)
     pwhere = f"{where}.setting_params.{setting}" if setting in spec.setting_params else f"{where}.params"
     return core.objective_from_spec(spec, source, where, params, pwhere)
 

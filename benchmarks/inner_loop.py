@@ -51,7 +51,7 @@ def run_tree(tree: Path, out: Path, settings: list[str], cache: Path) -> dict:
 
 
 def _policy_vector(path: Path):
-    """All agents' trained MLP weights of a cell, as one vector."""
+    """A params file's MLP weights (every agent's, for a cell's stack), as one float64 vector."""
     import numpy as np
     from safetensors.numpy import load_file
 
@@ -65,10 +65,8 @@ def parameter_differences(base: dict, cur: dict) -> dict:
     gradients grow through 12 epochs of Adam, and evaluation's chaotic rollouts grow them into
     different episodes, so a 1-episode return difference says nothing)."""
     import numpy as np
-    from safetensors.numpy import load_file
 
-    t = load_file(str(ROOT / "bench_mujoco" / "experts" / "ant_original" / "policy.safetensors"))
-    start = np.concatenate([t[k].ravel() for k in sorted(t) if k.startswith("policy/")]).astype(np.float64)
+    start = _policy_vector(ROOT / "bench_mujoco" / "experts" / "ant_original" / "policy.safetensors")
     out = {}
     for cell, b in base.items():
         if cell in cur:

@@ -43,6 +43,13 @@ class SearchSpace:
     def learned(cls, init: str, learn=None, hidden: int = 126, seed: int = 0, **kwargs) -> "SearchSpace":
         return cls("learned", learned_objective(init, learn, hidden, seed, **kwargs))
 
+    @staticmethod
+    def startable(base: Objective) -> list[str]:
+        """The hyper-parameters a coefficient space can search from ``base``'s values: the numeric
+        ones, a positive or non-negative one only above 0 (it is searched as its logarithm)."""
+        return [k for k, d in base.spec.params.items()
+                if d.kind == "real" or (d.kind in LOG_KINDS and base.params[k] > 0)]
+
     @classmethod
     def coefficients(cls, base: Objective, names) -> "SearchSpace":
         names = tuple(names)
