@@ -30,11 +30,9 @@ class ModelShape:
     max_positions: int = 128
 
     def __post_init__(self):
-        from mpo.errors import ConfigError
+        from mpo.errors import ConfigError, check_positive
 
-        for k in ("hidden", "layers", "heads", "intermediate", "max_positions"):
-            if getattr(self, k) < 1:
-                raise ConfigError(f"model.{k}: expected a positive integer, got {getattr(self, k)}")
+        check_positive(self, integers=("hidden", "layers", "heads", "intermediate", "max_positions"), prefix="model.")
         if self.hidden % self.heads:
             raise ConfigError(f"model.hidden ({self.hidden}) must be a multiple of model.heads ({self.heads})")
 

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
 from mpo import recipe as core
-from mpo.errors import ConfigError
+from mpo.errors import ConfigError, check_positive
 from mpo.es import StrategySpec
 from mpo.recipe import ObjectiveSpec, build, fail
 
@@ -73,8 +73,8 @@ class TuningSpec:
     seed: int = 2
 
     def __post_init__(self):
-        if self.generations is not None and self.generations < 1:
-            raise ConfigError(f"generations: expected a positive integer or null, got {self.generations}")
+        if self.generations is not None:
+            check_positive(self, integers=("generations",))
 
 
 @dataclass

@@ -22,7 +22,7 @@ from typing import Any, Literal, Mapping
 
 import mpo
 from mpo import recipe as core
-from mpo.errors import ConfigError, nearest
+from mpo.errors import ConfigError, check_positive, nearest
 from mpo.recipe import ObjectiveSpec, build, fail
 
 EXPERTS_DIR = Path(__file__).resolve().parent / "experts"
@@ -46,8 +46,7 @@ class TrajectoryDataSpec:
     def __post_init__(self):
         if self.rows < 2:
             raise ConfigError(f"rows: expected an integer >= 2, got {self.rows}")
-        if self.trajectory_length < 1:
-            raise ConfigError(f"trajectory_length: expected a positive integer, got {self.trajectory_length}")
+        check_positive(self, integers=("trajectory_length",))
         if self.judge_temperature < 0:
             raise ConfigError(f"judge_temperature: expected a number >= 0 (0 = always the higher return), "
                               f"got {self.judge_temperature}")
@@ -75,10 +74,7 @@ class RowStageSpec:
     learning_rate: float | None = None  # default: training.learning_rate
 
     def __post_init__(self):
-        if self.epochs < 1:
-            raise ConfigError(f"epochs: expected a positive integer, got {self.epochs}")
-        if self.learning_rate is not None and not self.learning_rate > 0:
-            raise ConfigError(f"learning_rate: expected a number > 0 or null, got {self.learning_rate}")
+        check_positive(self, integers=("epochs",), numbers=("learning_rate",) if self.learning_rate is not None else ())
 
 
 @dataclass(kw_only=True)
@@ -111,13 +107,10 @@ class InnerRunSpec:
     init: Literal["bad", "random"] = "bad"  # TLA: from the original agent; Hopper: random
 
     def __post_init__(self):
-        for k in ("epochs", "minibatch_size", *(("agents",) if hasattr(self, "agents") else ())):
-            if getattr(self, k) < 1:
-                raise ConfigError(f"{k}: expected a positive integer, got {getattr(self, k)}")
+        check_positive(self, integers=("epochs", "minibatch_size", *(("agents",) if hasattr(self, "agents") else ())),
+                       numbers=("learning_rate", "max_grad_norm"))
         if not 0 <= self.sft_epochs < self.epochs:
             raise ConfigError(f"sft_epochs: expected 0 <= sft_epochs < epochs ({self.epochs}), got {self.sft_epochs}")
-        if not self.learning_rate > 0 or not self.max_grad_norm > 0:
-            raise ConfigError("learning_rate and max_grad_norm: expected numbers > 0")
 
 
 @dataclass
@@ -135,8 +128,7 @@ class EpisodesSpec:
     episode_length: int = 1000
 
     def __post_init__(self):
-        if self.episodes < 1 or self.episode_length < 1:
-            raise ConfigError("episodes and episode_length: expected positive integers")
+        check_positive(self, integers=("episodes", "episode_length"))
 
 
 @dataclass

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
 import mpo
-from mpo.errors import ConfigError, nearest
+from mpo.errors import ConfigError, check_positive, nearest
 from mpo.recipe import (SAFE_NAME, ObjectiveSpec, build, check_folder_name, default_name, fail, find_path, load,
                         objective_from_spec, to_dict)
 
@@ -77,8 +77,7 @@ class PeftSpec:
     use_rslora: bool = False
 
     def __post_init__(self):
-        if self.r < 1:
-            raise ConfigError(f"r: expected a positive integer, got {self.r}")
+        check_positive(self, integers=("r",))
         if not 0.0 <= self.lora_dropout < 1.0:
             raise ConfigError(f"lora_dropout: expected a number in [0, 1), got {self.lora_dropout}")
 
@@ -140,10 +139,8 @@ class TrainingSpec:
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
-        for key in ("per_device_train_batch_size", "per_device_eval_batch_size", "gradient_accumulation_steps",
-                    "logging_steps", "save_steps"):
-            if getattr(self, key) < 1:
-                raise ConfigError(f"{key}: expected a positive integer, got {getattr(self, key)}")
+        check_positive(self, integers=("per_device_train_batch_size", "per_device_eval_batch_size",
+                                       "gradient_accumulation_steps", "logging_steps", "save_steps"))
         if self.max_length is not None and self.max_length < 2:
             raise ConfigError(f"max_length: expected an integer >= 2 or null, got {self.max_length}")
         if not 0.0 <= self.warmup_ratio < 1.0:

@@ -32,14 +32,15 @@ def nearest(name: str, choices: Iterable[str]) -> str:
     return f" Did you mean {close[0]!r}?" if close else ""
 
 
-def check_positive(obj, integers: Iterable[str] = (), numbers: Iterable[str] = ()) -> None:
+def check_positive(obj, integers: Iterable[str] = (), numbers: Iterable[str] = (), prefix: str = "") -> None:
     """A config dataclass's fields that must be positive integers (bools refused) or positive numbers:
-    a ConfigError naming the first that is not, never a TypeError from comparing a string."""
+    a ConfigError naming the first that is not (as ``prefix + field``), never a TypeError from comparing
+    a string. """
     for k in integers:
         v = getattr(obj, k)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-            raise ConfigError(f"{k}: expected a positive integer, got {v!r}")
+            raise ConfigError(f"{prefix}{k}: expected a positive integer, got {v!r}")
     for k in numbers:
         v = getattr(obj, k)
         if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
-            raise ConfigError(f"{k}: expected a number > 0, got {v!r}")
+            raise ConfigError(f"{prefix}{k}: expected a number > 0, got {v!r}")
