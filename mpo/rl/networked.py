@@ -35,6 +35,8 @@ import numpy as np
 
 from mpo.errors import ConfigError
 
+from .tabular import exact_values
+
 MAX_EXACT_ENTRIES = 5 * 10**7  # the global kernel (S, A, S) in float64 above this would not fit comfortably
 
 
@@ -297,11 +299,9 @@ class GlobalModel:
         state-action visitation ``d`` (S, A) from nu = mu x uniform actions (Algorithm 2's start), and the
         global value V(mu) = mean_k E_mu V_k."""
         g = self.mdp.gamma
+        v, q = exact_values(np, self.kernel, self.reward, g, pi)
         p_pi = np.einsum("sa,sat->st", pi, self.kernel)
-        r_pi = np.einsum("sa,sak->sk", pi, self.reward)
         eye = np.eye(len(p_pi))
-        v = np.linalg.solve(eye - g * p_pi, r_pi)
-        q = self.reward + g * np.einsum("sat,tk->sak", self.kernel, v)
         nu = self.mu[:, None] * np.full(pi.shape[1], 1.0 / pi.shape[1])[None, :]
         after_first = np.einsum("sa,sat->t", nu, self.kernel)  # the state after nu's first step
         d_state = (1 - g) * np.linalg.solve((eye - g * p_pi).T, after_first)

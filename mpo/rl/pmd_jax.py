@@ -41,7 +41,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputError
 from .projections import as_potential
-from .tabular import TabularMDP, pmd_step, uniform_policy
+from .tabular import TabularMDP, exact_values, pmd_step, uniform_policy
 
 
 class PMDRun(NamedTuple):
@@ -57,11 +57,8 @@ class PMDRun(NamedTuple):
 
 
 def evaluate(P, r, gamma, pi):
-    """Exact (V, Q) of pi: V = (I - gamma P_pi)^-1 r_pi, Q = r + gamma P V."""
-    P_pi = jnp.einsum("sa,sat->st", pi, P)
-    r_pi = jnp.einsum("sa,sa->s", pi, r)
-    V = jnp.linalg.solve(jnp.eye(P.shape[0], dtype=P.dtype) - gamma * P_pi, r_pi)
-    return V, r + gamma * jnp.einsum("sat,t->sa", P, V)
+    """Exact (V, Q) of pi in traced code (``tabular.exact_values``)."""
+    return exact_values(jnp, P, r, gamma, pi)
 
 
 def q_estimate(Q, key, noise):

@@ -90,12 +90,19 @@ def uniform_policy(mdp: TabularMDP) -> np.ndarray:
     return np.full((mdp.n_states, mdp.n_actions), 1.0 / mdp.n_actions)
 
 
+def exact_values(xp, P, r, gamma, pi):
+    """Exact (V, Q) of pi: V = (I - gamma P_pi)^-1 r_pi, Q = r + gamma P V (L10622-10625), for a kernel
+    P (S, A, S) and rewards r (S, A, ...) with any trailing axes (one value per agent: (S, A, K)).
+    ``xp``: numpy, or jax.numpy inside traced code (``pmd_jax.evaluate``)."""
+    P_pi = xp.einsum("sa,sat->st", pi, P)
+    r_pi = xp.einsum("sa,sa...->s...", pi, r)
+    V = xp.linalg.solve(xp.eye(P.shape[0], dtype=P.dtype) - gamma * P_pi, r_pi)
+    return V, r + gamma * xp.einsum("sat,t...->sa...", P, V)
+
+
 def policy_evaluation(mdp: TabularMDP, pi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact (V, Q): V = (I - gamma P_pi)^-1 r_pi, Q = r + gamma P V (L10622-10625)."""
-    P_pi = np.einsum("sa,sat->st", pi, mdp.P)
-    r_pi = np.einsum("sa,sa->s", pi, mdp.r)
-    V = np.linalg.solve(np.eye(mdp.n_states) - mdp.gamma * P_pi, r_pi)
-    return V, mdp.r + mdp.gamma * mdp.P @ V
+    """Exact (V, Q) of pi on ``mdp`` (``exact_values``)."""
+    return exact_values(np, mdp.P, mdp.r, mdp.gamma, pi)
 
 
 def visitation(mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray | None = None) -> np.ndarray:
