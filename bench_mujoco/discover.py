@@ -76,9 +76,10 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
 
         raise ConfigError(f"{source}: strategy.population: {r.strategy.population} members do not split over "
                           f"{distributed.process_count()} processes; choose a multiple of the process count")
-    if folder.done or (writer and not folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed,
-                                                    processes=distributed.process_count())):
-        log.info("%s is complete already", folder.path)
+    # process 0 checks and describes the folder (and logs a finished run); the others only look
+    started = (folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed,
+                            processes=distributed.process_count()) if writer else not folder.done)
+    if not started:
         return folder.path
 
     # 1-2. The setting's dataset, the starting agent, the space; then the search.

@@ -31,7 +31,7 @@ from mpo.errors import ConfigError, NonFiniteError, nearest
 from mpo.inputs import read_text
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
-from mpo.run_folder import (check_same_recipe, is_done, mark_done, mark_failed, read_done, write_json_atomic,
+from mpo.run_folder import (RunFolder, is_done, mark_done, mark_failed, read_done, write_json_atomic,
                             write_text_atomic)
 
 from .checks import check_adapter_folder, check_model_source, check_tokenizer_source
@@ -173,14 +173,12 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         raise ConfigError("train(): overrides apply to a recipe file; apply them before validating a recipe object")
     r = resolved(recipe, source)
     run_dir = Path(r.output_dir)
+    folder = RunFolder(run_dir)
     text = dump_yaml(r)
 
     # A finished run returns here, before torch, transformers or TRL are imported.
-    if is_done(run_dir):
-        check_same_recipe(run_dir, text)
-        log.info("%s is complete already (remove it or choose another output_dir to train again)", run_dir)
+    if not folder.check(text):
         return run_dir
-    check_same_recipe(run_dir, text)
     refuse_failed(run_dir)
     preflight(r, source)  # model, tokenizer, adapter and chat template files: before anything heavy loads
 
@@ -210,9 +208,6 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         raise ConfigError("tokenizer.chat_template: the data is conversational but the tokenizer has no chat "
                           "template; set tokenizer.chat_template (zephyr, chatml, a Jinja string or a .jinja file)")
 
-    if main:
-        write_text_atomic(run_dir / "resolved_recipe.yaml", text)
-
     record = model_record(r, tokenizer.chat_template)
     dropped = sum(d["identical_dropped"] for part in data_stats.values() for d in part.values())
     info = {**record, "name": r.name, "seed": r.seed, "status": "running",
@@ -224,7 +219,7 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
             "data": {"train_rows": len(train_ds), "eval_rows": len(eval_ds) if eval_ds is not None else 0,
                      "identical_pairs_dropped": dropped, "datasets": data_stats}}
     if main:
-        write_json_atomic(run_dir / "run.json", run_info(command="train", **info))
+        folder.describe(text, command="train", **info)  # only now: bad rows have left nothing behind
         tok_dir = run_dir / "tokenizer"
         tmp = _tmp_dir(tok_dir)
         tokenizer.save_pretrained(str(tmp))

@@ -9,7 +9,9 @@ Lifecycle (``RunFolder``):
 
 ``start`` refuses a folder that holds a different recipe (naming the key paths that differ), writes
 ``resolved_recipe.yaml`` and ``run.json`` (``mpo.provenance.run_info``: versions, seed, commit,
-machine) and returns False when the folder is finished already. ``DONE`` is one JSON format
+machine) and returns False when the folder is finished already. It is ``check`` (refuse or skip, writing nothing)
+then ``describe`` (the two files), which a run that validates its inputs first (the LLM trainer)
+calls apart. ``DONE`` is one JSON format
 everywhere (a run, a bench cell, an LLM stage): ``{"status": "finished", "time_utc": ..., ...}``;
 ``mark_failed`` writes ``FAILED`` with the reason and removes any ``DONE``, so nothing half-done
 looks finished. Every file is written to a temporary name in the same folder and renamed.
@@ -157,19 +159,29 @@ class RunFolder:
         self.path = Path(path)
 
     def start(self, recipe_text: str, **info) -> bool:
-        """Check, create and describe the folder; False (and a log line saying so) if it holds this
-        recipe's finished run already."""
+        """``check``, then ``describe``; False if the folder holds this recipe's finished run already."""
+        if not self.check(recipe_text):
+            return False
+        self.describe(recipe_text, **info)
+        return True
+
+    def check(self, recipe_text: str) -> bool:
+        """Refuse a different recipe (naming the differing keys); False (and a log line saying so) if the
+        folder holds this recipe's finished run already. Writes nothing."""
         check_same_recipe(self.path, recipe_text)
         if is_done(self.path):
             logging.getLogger("mpo").info("%s is complete already (remove it or choose another output_dir to run "
                                           "again)", self.path)
             return False
+        return True
+
+    def describe(self, recipe_text: str, **info) -> None:
+        """Create the folder and write the resolved recipe and ``run.json`` (versions, machine, ``info``)."""
         from .provenance import run_info
 
         self.path.mkdir(parents=True, exist_ok=True)
         self.write_text("resolved_recipe.yaml", recipe_text)
         self.write_json("run.json", run_info(**info))
-        return True
 
     def file(self, name: str) -> Path:
         return self.path / name
