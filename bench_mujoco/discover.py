@@ -170,8 +170,11 @@ def budget_text(r: DiscoverRecipe, tuned: dict) -> str:
             vals = ", ".join(f"{k} {v['start'][k]:.4g} -> {v['tuned'][k]:.4g}" for k in v["tuned"])
             lines.append(f"- {label} on {setting}: {v['runs']} training runs ({vals}).")
     untuned = [b.label for b in r.comparison.baselines if b.label not in tuned]
-    if tuned and untuned:
-        lines.append(f"- Not tuned (no numeric hyper-parameters): {', '.join(untuned)}.")
+    kept = [label for label in untuned if r.comparison.tuning.coefficients.get(label) == []] if tuned else []
+    if kept:
+        lines.append(f"- Not tuned, as the recipe asks (comparison.tuning.coefficients lists none): {', '.join(kept)}.")
+    if tuned and len(kept) < len(untuned):
+        lines.append(f"- Not tuned (no numeric hyper-parameters): {', '.join(x for x in untuned if x not in kept)}.")
     return "\n".join(lines)
 
 

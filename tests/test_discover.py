@@ -335,3 +335,15 @@ def test_two_processes_search_as_one(toy_run, tmp_path):
         assert {k: v for k, v in w.items() if k != "wall_s"} == {k: v for k, v in g.items() if k != "wall_s"}
     assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
     assert json.loads((out / "search" / "members" / "gen_0000.json").read_text())["processes"] == 2
+
+
+def test_budget_text_says_why_each_baseline_was_not_tuned():
+    """A row left out on purpose (an empty coefficient list) is not reported as having nothing to tune."""
+    from bench_mujoco.discover import budget_text
+
+    r = load(TOY, ["comparison.tuning={coefficients: {DPO: []}}"], kind="discover")
+    text = budget_text(r, {"CPO": {"noisy-0.3": {"start": {"beta": 0.1}, "tuned": {"beta": 0.2}, "runs": 4}}})
+    assert "- CPO on noisy-0.3: 4 training runs (beta 0.1 -> 0.2)." in text
+    assert "as the recipe asks (comparison.tuning.coefficients lists none): DPO." in text
+    assert "Not tuned (no numeric hyper-parameters): SFT." in text
+    assert "not tuned here" not in budget_text(r, {"CPO": {}}) and "not tuned here" in budget_text(r, {})
