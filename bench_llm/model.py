@@ -32,9 +32,9 @@ class ModelShape:
     def __post_init__(self):
         from mpo.errors import ConfigError, check_positive
 
-        check_positive(self, integers=("hidden", "layers", "heads", "intermediate", "max_positions"), prefix="model.")
+        check_positive(self, integers=("hidden", "layers", "heads", "intermediate", "max_positions"))
         if self.hidden % self.heads:
-            raise ConfigError(f"model.hidden ({self.hidden}) must be a multiple of model.heads ({self.heads})")
+            raise ConfigError(f"hidden ({self.hidden}) must be a multiple of heads ({self.heads})")
 
 
 def build_tokenizer():

@@ -39,8 +39,8 @@ def check_positive(obj, integers: Iterable[str] = (), numbers: Iterable[str] = (
     for k in integers:
         v = getattr(obj, k)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-            raise ConfigError(f"{prefix}{k}: expected a positive integer, got {v!r}")
+            raise ConfigError(f"{k}: expected a positive integer, got {v!r}")
     for k in numbers:
         v = getattr(obj, k)
         if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0):
-            raise ConfigError(f"{prefix}{k}: expected a number > 0, got {v!r}")
+            raise ConfigError(f"{k}: expected a number > 0, got {v!r}")
