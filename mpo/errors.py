@@ -32,10 +32,9 @@ def nearest(name: str, choices: Iterable[str]) -> str:
     return f" Did you mean {close[0]!r}?" if close else ""
 
 
-def check_positive(obj, integers: Iterable[str] = (), numbers: Iterable[str] = (), prefix: str = "") -> None:
+def check_positive(obj, integers: Iterable[str] = (), numbers: Iterable[str] = ()) -> None:
     """A config dataclass's fields that must be positive integers (bools refused) or positive numbers:
-    a ConfigError naming the first that is not (as ``prefix + field``), never a TypeError from comparing
-    a string. """
+    a ConfigError naming the first that is not, never a TypeError from comparing a string."""
     for k in integers:
         v = getattr(obj, k)
         if not isinstance(v, int) or isinstance(v, bool) or v < 1:
