@@ -2,8 +2,8 @@
 # fresh-seed comparison, every baseline row with numeric hyper-parameters (DPO's beta, IPO's tau, CPO's
 # alpha and beta, ORPO's lambda, SimPO's and both TA-MPO rows' beta and gamma) gets the found objective's
 # own search on noisy-0.3: Open-ES, 8 members, 20 generations, 160 training runs, its own seed (2). SFT
-# has nothing to tune; stage learning rates are not tuned. Each tuning search is about as long as the
-# preset's search (22 minutes on a 2-core CPU), so this runs for about 3 hours there; not run yet.
+# has nothing to tune; stage learning rates are not tuned. Run to the end in 101 minutes on a 2-core CPU
+# (a one-stage row's tuning 12-15 min, a two-step row's 4.5-7.5); docs/discovery.md has the table.
 #     mpo discover recipes/discover/tla_noisy03_cpu_tuned.yaml
 base: tla_noisy03_cpu.yaml
 name: tla-noisy03-cpu-tuned
