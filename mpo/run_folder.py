@@ -9,9 +9,9 @@ Lifecycle (``RunFolder``):
 
 ``start`` refuses a folder that holds a different recipe (naming the key paths that differ), writes
 ``resolved_recipe.yaml`` and ``run.json`` (``mpo.provenance.run_info``: versions, seed, commit,
-machine) and returns False when the folder is finished already. It is ``check`` (refuse or skip, writing nothing)
-then ``describe`` (the two files), which a run that validates its inputs first (the LLM trainer)
-calls apart. ``DONE`` is one JSON format
+machine) and returns False when the folder is finished already. It is ``check`` (refuse or skip,
+writing nothing) then ``describe`` (the two files), which a run that validates its inputs first (the
+LLM trainer) calls apart. ``DONE`` is one JSON format
 everywhere (a run, a bench cell, an LLM stage): ``{"status": "finished", "time_utc": ..., ...}``;
 ``mark_failed`` writes ``FAILED`` with the reason and removes any ``DONE``, so nothing half-done
 looks finished. Every file is written to a temporary name in the same folder and renamed.
