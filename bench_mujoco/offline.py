@@ -165,12 +165,13 @@ def pin_xla_cpu(isa: str = XLA_CPU_ISA, threads: int = XLA_CPU_THREADS) -> dict:
             os.environ["XLA_FLAGS"] = f"{flags} {XLA_CPU_NO_YNN}".strip()
         if "PJRT_NPROC" not in os.environ and "NPROC" not in os.environ:
             os.environ["PJRT_NPROC"] = str(int(threads))
-    flags = os.environ.get("XLA_FLAGS", "")
-    max_isa = next((f.split("=", 1)[1] for f in flags.split() if f.startswith("--xla_cpu_max_isa=")), None)
-    ynn = next((f.split("=", 1)[1] for f in flags.split() if f.startswith("--xla_cpu_experimental_ynn_fusion_type=")),
-               None)
-    out = {"max_isa": max_isa, "ynn_fusion_type": ynn, "threads": os.environ.get("PJRT_NPROC", os.environ.get("NPROC")),
-           "set_before_backend_start": not started}
+    flags = os.environ.get("XLA_FLAGS", "").split()
+
+    def value(name):  # the value of --name=... in XLA_FLAGS, or None
+        return next((f.split("=", 1)[1] for f in flags if f.startswith(f"--{name}=")), None)
+
+    out = {"max_isa": value("xla_cpu_max_isa"), "ynn_fusion_type": value("xla_cpu_experimental_ynn_fusion_type"),
+           "threads": os.environ.get("PJRT_NPROC", os.environ.get("NPROC")), "set_before_backend_start": not started}
     if started:
         log.debug("JAX's backend started before pin_xla_cpu: XLA:CPU may run with the host's ISA and threads (%s)", out)
     else:
