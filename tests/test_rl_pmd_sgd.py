@@ -56,6 +56,31 @@ def test_the_learned_network_starts_at_the_named_maps_and_is_monotone(jax_x64):
         assert np.all(np.isfinite(vals)) and np.all(np.diff(vals) >= -1e-12)  # non-negative kernels
 
 
+def test_a_constant_learned_phi_inv_is_reported_as_a_step_size_not_a_mirror_map():
+    """What a Grid-World search at CPU size found: a = b = 0 and every unit outside [0, 1] (the biases are
+    free), so phi^-1 is constant there and D_h = 0; ``rise`` measures it and the table says so."""
+    from types import SimpleNamespace
+
+    from mpo.rl import pmd_search
+
+    assert ps.rise(ps.psi0("negentropy", 6)) == pytest.approx(-np.log(1e-3))
+    assert ps.rise(ps.psi0("l2", 6)) == pytest.approx(0.999)
+    flat = ps.psi0("negentropy", 6)
+    flat[1] = -0.3  # b clamped to 0
+    flat[2 + 6:2 + 12] = -2.0  # biases: every w p + beta < 0 on [0, 1]
+    flat[2 + 12:] = [0.0, 0.4, 0.4, 0.4, 0.4, 0.0]  # (x)+ units switched on, but zero on [0, 1]; x^3, e^x off
+    assert ps.rise(flat) == 0.0
+    p = SimpleNamespace(estimator="gae", iterations=2, eta=0.1, noise=0.0, objective="final", init="negentropy",
+                        test=SimpleNamespace(shape=[3, 3]), train=SimpleNamespace(count=2, shape=[3, 3]),
+                        strategy=SimpleNamespace(name="open_es", shaping="pair_rank", population=4, sigma=0.05))
+    r = SimpleNamespace(name="t", pmd=p)
+    runs = [{"map": m, "eta": 0.1, "values": [[0.0, 1.0], [0.0, 2.0]]} for m in ("learned", "negentropy")]
+    held = {"column": pmd_search.HELD_OUT, "configurations": 2, "v_star": [3.0, 3.0], "runs": runs}
+    gens = [{"mean": 1.0, "wall_s": 1.0}]
+    assert "what was learned is a step size, not a mirror map" in pmd_search.table(r, [held], gens, flat)
+    assert "step size, not a mirror map" not in pmd_search.table(r, [held], gens, ps.psi0("negentropy", 6))
+
+
 @pytest.mark.slow
 def test_a_run_records_theorem_2_2s_quantities_and_the_learned_start_equals_the_named_map(grids):
     named = ps.run_batch(grids, lambda _: ps.named_phi_inv("negentropy"), None, SMALL, seed=3)

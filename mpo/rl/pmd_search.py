@@ -155,7 +155,7 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
             folder.write_json(f"values/{column}.json", json_safe(evaluate_column(r, column, params, b)))
         results.append(json.loads(path.read_text()))
     gens = [json.loads(x) for x in (where / "generations.jsonl").read_text().splitlines() if x.strip()]
-    write_text_atomic(folder.path / "table.md", table(r, results, gens))
+    write_text_atomic(folder.path / "table.md", table(r, results, gens, params))
     plot_values(folder.path / "values.png", r, results[0])
     b.plot(folder.path / "map.png", params)
     folder.write_json("run.json", run_info(kind="rl-pmd-search", recipe=source, seed=r.seed, status="done"))
@@ -169,7 +169,7 @@ def _cell(values: np.ndarray) -> str:
     return f"{mean:.3f}" if final.size == 1 else f"{mean:.3f} ± {se:.3f}"
 
 
-def table(r: RLRecipe, results: list[dict], gens: list[dict]) -> str:
+def table(r: RLRecipe, results: list[dict], gens: list[dict], params=None) -> str:
     p = r.pmd
     held = results[0]
     name = {HELD_OUT: f"held-out random ({held['configurations']}, {'x'.join(map(str, p.test.shape))})"}
@@ -206,6 +206,13 @@ def table(r: RLRecipe, results: list[dict], gens: list[dict]) -> str:
                   f"on {p.train.count} random {'x'.join(map(str, p.train.shape))} configurations from {p.init}; fitness "
                   f"({p.objective}) mean {gens[0]['mean']:.3f} in the first generation, {gens[-1]['mean']:.3f} in the last; "
                   f"{sum(g['wall_s'] for g in gens):.0f} s"]
+    if p.estimator == "gae" and params is not None:
+        from .pmd_sgd import rise
+
+        spread = rise(params)
+        lines += ["", f"The learned phi^-1 rises by {spread:.3g} from p = 0.001 to 1 (negative entropy 6.91, l2 0.999)"
+                  + (": it is constant there, so its Bregman term is 0 and PMD ascends the surrogate with no "
+                     "proximal term; what was learned is a step size, not a mirror map" if abs(spread) < 1e-6 else "")]
     return "\n".join(lines) + "\n"
 
 

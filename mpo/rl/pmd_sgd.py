@@ -132,6 +132,17 @@ def learned_phi_inv(psi) -> Callable:
     return phi_inv
 
 
+def rise(psi, p_min: float = 1e-3) -> float:
+    """phi^-1(1) - phi^-1(p_min) of the learned map: how far its mirror coordinates spread over the
+    probabilities (negative entropy: 6.91, l2: 0.999). 0 means a constant phi^-1 on [p_min, 1], whose
+    Bregman divergence is 0 there: PMD then ascends the surrogate alone, with no proximal term, and the
+    "map" is a step size (the network's biases are free, so every unit can sit outside [0, 1])."""
+    with jax.enable_x64(True):
+        p = jnp.asarray([p_min, 1.0])
+        v = learned_phi_inv(jnp.asarray(psi, jnp.float64))(p, jnp.log(p))
+        return float(v[1] - v[0])
+
+
 def psi0(kind: str = "negentropy", hidden: int = HIDDEN) -> np.ndarray:
     """The search's start: the negative entropy (b = 1) or l2 (a = 1), every hidden unit off (c = 0) with
     w = 1 and biases spread over [-1, 1]."""
