@@ -51,10 +51,13 @@ from pathlib import Path
 import numpy as np
 
 from mpo import distributed
+from mpo.plots import plot_fitness
 from mpo.recipe import dump_yaml, load
 from mpo.run_folder import RunFolder, write_json_atomic, write_text_atomic
 
 from .discover_recipe import DiscoverRecipe, comparison_recipe, discovered_label, resolved
+
+FITNESS = "fitness: mean return of the member's agent"
 
 log = logging.getLogger("bench_mujoco.discover")
 
@@ -105,7 +108,7 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
 
     found = space.objective(result.mean)
     save_objective(found, folder.file("objective.json"))
-    plot_fitness(result.generations, folder.file("fitness.png"), r.name)
+    plot_fitness(folder.file("fitness.png"), result.generations, r.name, FITNESS)
     plot_landscape({"start: " + space.describe(): space.base, "found: " + _short(space, result.mean): found},
                    p.start_logps, folder.file("landscape.png"))
 
@@ -311,9 +314,10 @@ def _search(r: DiscoverRecipe, space, fitness, search_dir: Path):
             fitness.generation = int(z["generation"])
 
     def on_generation(g, mean, stats):
-        fitness.generation = g + 1
-        save_objective(space.objective(mean), search_dir / "objectives" / f"gen_{g:04d}.json")
-        plot_fitness_safe(search_dir.parent, r.name)
+        fitness.generation = g + 1  # every process's fitness needs it; the files are the writer's
+        if distributed.is_writer():
+            save_objective(space.objective(mean), search_dir / "objectives" / f"gen_{g:04d}.json")
+            plot_fitness_safe(search_dir.parent, r.name)
 
     return es.search(fitness, space.x0, r.strategy, r.generations, seed=r.seed, folder=search_dir,
                      on_generation=on_generation)
@@ -327,28 +331,7 @@ def read_generations(run_dir) -> list[dict]:
 def plot_fitness_safe(run_dir: Path, title) -> None:
     gens = read_generations(run_dir)
     if gens:
-        plot_fitness(gens, run_dir / "fitness.png", title)
-
-
-def plot_fitness(generations: list[dict], path, title) -> Path:
-    """Best, mean, median and worst fitness per generation."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    g = [x["generation"] for x in generations]
-    fig, ax = plt.subplots(figsize=(6.4, 4.0))
-    for key, style in (("best", "-"), ("mean", "-"), ("median", "--"), ("worst", ":")):
-        ax.plot(g, [np.nan if x[key] is None else x[key] for x in generations], style, label=key)
-    ax.set_xlabel("generation")
-    ax.set_ylabel("fitness: mean return of the member's agent")
-    ax.set_title(f"{title}: fitness per generation (the best is selection-biased)", fontsize=9)
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return Path(path)
+        plot_fitness(run_dir / "fitness.png", gens, title, FITNESS)
 
 
 def plot_landscape(objectives: dict, logps: np.ndarray, path) -> Path:

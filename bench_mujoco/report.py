@@ -90,15 +90,13 @@ def per_agent_csv(results: list) -> str:
 
 def plot(path: Path, task: str, settings: list, objectives: list, results: list, agents: dict) -> Path | None:
     """Grouped bars (objectives within each setting) with standard errors; the agents as lines."""
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
-        log.warning("matplotlib is not installed: no plot (pip install 'mirror-po[plot]')")
-        return None
     import numpy as np
+
+    from mpo.plots import pyplot, save
+
+    plt = pyplot()
+    if plt is None:
+        return None
 
     cells = {(c["objective"], c["setting"]): c for c in results}
     fig, ax = plt.subplots(figsize=(max(6.0, 1.2 + 0.35 * len(objectives) * len(settings)) + 2.2, 4.2))
@@ -121,10 +119,7 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     ax.set_ylabel(f"return on {task}")
     ax.set_title(f"{task}: offline preference optimisation, mean ± SE over agents")
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)  # outside: bars stay visible
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save(fig, path)
 
 
 def write_report(run_dir, r, results: list, agents: dict) -> None:

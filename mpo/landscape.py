@@ -37,11 +37,11 @@ def plot_landscapes(objectives: dict[str, Objective], path, lw_range=(-14.0, -8.
                     ref=None, length: float = 1.0, progress: float = 0.5, log_scale: bool = False, pairs=None):
     """One panel per objective; writes a PNG to ``path``. ``pairs`` = (lw, ll) arrays: data points
     drawn on every panel (e.g. the training pairs)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     from matplotlib.colors import LogNorm
+
+    from .plots import pyplot, save
+
+    plt = pyplot()
 
     ll_range = lw_range if ll_range is None else ll_range
     n = len(objectives)
@@ -64,7 +64,4 @@ def plot_landscapes(objectives: dict[str, Objective], path, lw_range=(-14.0, -8.
     ref_txt = f"{0.5 * (lw_range[0] + lw_range[1]):g}" if ref is None else f"{ref:g}"
     fig.suptitle(f"gradient magnitude of the loss (ref log-lik {ref_txt}, length {length:g}, progress {progress:g}; "
                  "dashed: lw = ll)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save(fig, path, dpi=110)

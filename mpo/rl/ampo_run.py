@@ -145,7 +145,7 @@ def map_name(spec) -> str:
 
 
 def plot_curves(run_dir: Path, r: RLRecipe, results: list[dict]) -> list[Path]:
-    from .plots import pyplot, save
+    from mpo.plots import pyplot, save
 
     plt = pyplot()
     if plt is None:

@@ -47,7 +47,7 @@ from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, json_safe, write_text_atomic
 
-from .plots import plot_fitness, pyplot, save
+from mpo.plots import plot_fitness, pyplot, save
 from .recipe import AMPORowSpec, RLRecipe, learned_row_name, resolved, search_config
 
 log = logging.getLogger("mpo.rl")

@@ -36,7 +36,7 @@ from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
 
-from .plots import plot_fitness, pyplot, save
+from mpo.plots import plot_fitness, pyplot, save
 from .recipe import GridFamilySpec, RLRecipe, resolved, sgd_config
 
 

@@ -84,11 +84,11 @@ def tables(recipe, results: dict) -> str:
 
 
 def plots(run_dir: Path, results: dict) -> list[Path]:
-    import matplotlib
+    from mpo.plots import pyplot, save
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
+    if plt is None:
+        return []
     written = []
     if "decay" in results:
         d = results["decay"]
@@ -105,10 +105,7 @@ def plots(run_dir: Path, results: dict) -> list[Path]:
         ax.set_ylabel("max difference over pairs equal on N^r_k")
         ax.set_title("Decay of Q and V with distance")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        written.append(run_dir / "decay.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(save(fig, run_dir / "decay.png"))
     if "gap" in results:
         d = results["gap"]
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
@@ -133,10 +130,7 @@ def plots(run_dir: Path, results: dict) -> list[Path]:
         a2.set_xlabel("radius r")
         a2.set_title("Final gap against r")
         a2.legend(fontsize=7)
-        fig.tight_layout()
-        written.append(run_dir / "gap.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(save(fig, run_dir / "gap.png"))
     if "scaling" in results:
         d = results["scaling"]
         fig, ax = plt.subplots(figsize=(6, 4))
@@ -156,10 +150,7 @@ def plots(run_dir: Path, results: dict) -> list[Path]:
         ax.set_ylabel("seconds per iteration per agent")
         ax.set_title("Cost per agent against the network size")
         ax.legend(fontsize=7)
-        fig.tight_layout()
-        written.append(run_dir / "scaling.png")
-        fig.savefig(written[-1], dpi=120)
-        plt.close(fig)
+        written.append(save(fig, run_dir / "scaling.png"))
     return written
 
 
