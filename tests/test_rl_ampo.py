@@ -72,6 +72,21 @@ def test_ampo_learns_cartpole_in_a_few_updates():
     np.testing.assert_allclose(grown["eta"][0], 1.5 ** np.arange(4), rtol=1e-6)  # geometric step sizes
 
 
+def test_progress_is_reported_once_per_update_and_changes_nothing():
+    """``on_update`` (the progress bar of ``mpo rl``) sees each update once however many seeds are
+    vmapped, and the curves are the same with and without it."""
+    from mpo.rl.ampo import AMPOConfig, run_seeds
+
+    cfg = AMPOConfig(mirror_map="negentropy", total_timesteps=3 * 4 * 16, num_envs=4, num_steps=16, update_epochs=1,
+                     num_minibatches=2)
+    seen = []
+    with_bar = run_seeds(cfg, seeds=3, on_update=lambda t: seen.append(int(t)))
+    assert sorted(seen) == [0, 1, 2]
+    plain = run_seeds(cfg, seeds=3)
+    for k in plain:
+        np.testing.assert_array_equal(with_bar[k], plain[k])
+
+
 @pytest.mark.slow
 def test_minatar_observations_are_flattened_for_the_same_networks():
     from mpo.rl.ampo import AMPOConfig, run_seeds

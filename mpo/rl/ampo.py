@@ -39,7 +39,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any, Literal, NamedTuple
+from typing import Any, Callable, Literal, NamedTuple
 
 from ..errors import ConfigError, check_positive
 
@@ -175,10 +175,11 @@ def networks(n_actions: int, hidden: int, obs_rank: int):
     return ActorCritic()
 
 
-def make_train(cfg: AMPOConfig):
+def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
     """``train(key, psi=None) -> {"episode_return": (num_updates,), "eta": (num_updates,), ...}``, jit- and
     vmap-able; ``psi`` replaces a piecewise-linear map's widths (``mpo.rl.piecewise_map``), e.g. one
-    member of a searched population per vmapped call."""
+    member of a searched population per vmapped call. ``on_update(t)`` is called on the host after each
+    update t (a progress bar): once per update, not once per seed, because t is not batched."""
     import jax
     import jax.numpy as jnp
     import optax
@@ -295,6 +296,8 @@ def make_train(cfg: AMPOConfig):
                        "episodes": ended, "eta": eta_roll, "actor_loss": actor_loss.mean(),
                        "value_loss": value_loss.mean(),
                        "taken_probability": jnp.exp(traj.log_pi).mean()}
+            if on_update is not None:
+                jax.debug.callback(on_update, t)
             return (params, opt_state, env_state, obs, key), metrics
 
         carry = (params, opt_state, env_state, obs, key)
@@ -304,13 +307,13 @@ def make_train(cfg: AMPOConfig):
     return train
 
 
-def run_seeds(cfg: AMPOConfig, seeds: int, seed: int = 0) -> dict:
+def run_seeds(cfg: AMPOConfig, seeds: int, seed: int = 0, on_update: Callable[[Any], None] | None = None) -> dict:
     """``seeds`` independent runs at once (one compiled program, vmapped); NumPy arrays (seeds, updates)."""
     import jax
     import numpy as np
 
     keys = jax.random.split(jax.random.key(seed), seeds)
-    out = jax.jit(jax.vmap(make_train(cfg)))(keys)
+    out = jax.jit(jax.vmap(make_train(cfg, on_update)))(keys)
     return {k: np.asarray(v) for k, v in out.items()}
 
 

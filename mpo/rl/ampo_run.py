@@ -44,9 +44,13 @@ def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
 
     from .ampo import final_returns, run_seeds
 
+    from tqdm import tqdm
+
     cfg = config_of(recipe, env, row)
     start = time.perf_counter()
-    curves = run_seeds(cfg, recipe.ampo.seeds, seed)
+    with tqdm(total=cfg.num_updates, desc=f"  {env} / {row.name}, {recipe.ampo.seeds} seeds", unit="update",
+              leave=False) as bar:
+        curves = run_seeds(cfg, recipe.ampo.seeds, seed, on_update=lambda t: bar.update(1))
     seconds = time.perf_counter() - start
     ret = np.asarray(curves["episode_return"])
     per_seed = final_returns(curves, recipe.ampo.final_fraction)
