@@ -240,9 +240,6 @@ def plot_values(path: Path, r: RLRecipe, held: dict) -> None:
 
 def plot_phi(path: Path, theta) -> None:
     """The learned phi_theta beside the negative entropy's e^z and l2's z."""
-    plt = pyplot()
-    if plt is None:
-        return
     import jax
 
     from . import learned_maps as lm
@@ -250,23 +247,11 @@ def plot_phi(path: Path, theta) -> None:
     z = np.linspace(-6.0, 2.0, 400)
     with jax.enable_x64(True):
         learned = np.asarray(lm.phi(jax.numpy.asarray(theta), jax.numpy.asarray(z)))
-    fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(z, learned, lw=1.5, label="learned phi_theta")
-    ax.plot(z, np.exp(z), "k--", lw=1, label="negative entropy: e^z")
-    ax.plot(z, z, "k:", lw=1, label="l2: z")
-    ax.set_ylim(-1.0, 4.0)
-    ax.axhline(0.0, color="grey", lw=0.5)
-    ax.set_xlabel("z")
-    ax.set_ylabel("phi(z)")
-    ax.legend(fontsize=7)
-    save(fig, path)
+    _plot_map(path, z, learned, "phi_theta", [(np.exp(z), "k--", "e^z"), (z, "k:", "z")], "z", "phi(z)", (-1.0, 4.0))
 
 
 def plot_phi_inv(path: Path, psi) -> None:
     """The learned phi^-1 beside the negative entropy's log p and l2's p, on probabilities."""
-    plt = pyplot()
-    if plt is None:
-        return
     import jax
 
     from .pmd_sgd import learned_phi_inv
@@ -274,11 +259,22 @@ def plot_phi_inv(path: Path, psi) -> None:
     p = np.linspace(1e-3, 1.0, 400)
     with jax.enable_x64(True):
         learned = np.asarray(learned_phi_inv(jax.numpy.asarray(psi))(jax.numpy.asarray(p), jax.numpy.log(p)))
+    _plot_map(path, p, learned, "phi^-1", [(np.log(p), "k--", "log p"), (p, "k:", "p")], "p", "phi^-1(p)")
+
+
+def _plot_map(path: Path, x, learned, name: str, named, xlabel: str, ylabel: str, ylim=None) -> None:
+    """A learned map's curve beside the negative entropy's and l2's (``named``: (y, style, formula))."""
+    plt = pyplot()
+    if plt is None:
+        return
     fig, ax = plt.subplots(figsize=(6, 4))
-    ax.plot(p, learned, lw=1.5, label="learned phi^-1")
-    ax.plot(p, np.log(p), "k--", lw=1, label="negative entropy: log p")
-    ax.plot(p, p, "k:", lw=1, label="l2: p")
-    ax.set_xlabel("p")
-    ax.set_ylabel("phi^-1(p)")
+    ax.plot(x, learned, lw=1.5, label=f"learned {name}")
+    for (y, style, formula), which in zip(named, ("negative entropy", "l2")):
+        ax.plot(x, y, style, lw=1, label=f"{which}: {formula}")
+    if ylim is not None:
+        ax.set_ylim(*ylim)
+        ax.axhline(0.0, color="grey", lw=0.5)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
     ax.legend(fontsize=7)
     save(fig, path)
