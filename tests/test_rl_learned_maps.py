@@ -147,6 +147,20 @@ def test_mpo_rl_pmd_search_writes_the_tables_maps_and_resumes(tmp_path, capsys):
         assert (out / png).stat().st_size > 0
     assert main(args) == 0 and main([*args, "pmd.eta=0.2"]) == 2  # done; another recipe is refused
     assert "eta" in capsys.readouterr().err
+    # the learned map at the other step size too, on the same samples as the baselines there
+    at_1 = next(x for x in held["runs"] if x["map"] == "learned" and x["eta"] == 1.0)
+    np.testing.assert_allclose(lm.run_learned(theta, fam, np.full(8, 1.0)), at_1["values"], rtol=1e-12)
+
+    # pmd.map_file: the found map evaluated in another setting (here: 12 iterations), no search
+    other = tmp_path / "other"
+    assert main(["rl", str(PMD_SMOKE), f"output_dir={other}", "pmd.iterations=12",
+                 f"pmd.map_file={out / 'search/map.json'}"]) == 0
+    again = json.loads((other / "values/held-out.json").read_text())["runs"][0]
+    np.testing.assert_allclose(lm.run_learned(theta, fam, np.full(12, 0.1)), again["values"], rtol=1e-12)
+    assert not (other / "search/generations.jsonl").exists() and "found elsewhere: no search" in (other / "table.md").read_text()
+    assert main(["rl", str(PMD_SMOKE), f"pmd.map_file={out / 'search/map.json'}", "pmd.hidden=4", "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert "pmd.map_file" in err and "set pmd.hidden to the map's" in err
 
 
 @pytest.mark.parametrize("override, message", [
@@ -158,6 +172,7 @@ def test_mpo_rl_pmd_search_writes_the_tables_maps_and_resumes(tmp_path, capsys):
     ("pmd.strategy.shaping=pair_rank pmd.strategy.name=snes", "pair_rank"),
     ("pmd.init=uniform", "pmd.init"),
     ("ampo.seeds=2", "ampo: only read with method: ampo or ampo_search"),
+    ("pmd.map_file=nowhere.json", "pmd.map_file: nowhere.json: map file not found"),
 ])
 def test_bad_pmd_search_recipes_are_refused_before_work(override, message, capsys):
     from mpo.cli import main

@@ -115,8 +115,9 @@ def column_mdps(r: RLRecipe, column: str):
 
 
 def evaluate_column(r: RLRecipe, column: str, params, b: Backend) -> dict:
-    """Value curves of the learned map and every baseline (at eta and every baseline eta) on one column;
-    every map meets the same samples or Q errors (seed + 1: not the search's)."""
+    """Value curves of the learned map and every baseline (at eta, and on the held-out family at every
+    baseline eta too) on one column; every map meets the same samples or Q errors (seed + 1: not the
+    search's). The learned map's run at eta comes first."""
     from .tabular import value_iteration
 
     p = r.pmd
@@ -128,6 +129,8 @@ def evaluate_column(r: RLRecipe, column: str, params, b: Backend) -> dict:
         for eta in etas:
             out["runs"].append({"map": map_label(spec), "eta": eta,
                                 "values": np.asarray(b.named(spec, mdps, eta, r.seed + 1)).tolist()})
+    for eta in etas[1:]:
+        out["runs"].append({"map": LEARNED, "eta": eta, "values": np.asarray(b.learned(params, mdps, eta, r.seed + 1)).tolist()})
     return out
 
 
@@ -146,7 +149,10 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
         return folder.path
     b = backend(r)
     where = folder.path / "search"
-    params = b.load(where / "map.json") if (where / "map.json").exists() else search(r, where, b)
+    if r.pmd.map_file is not None:  # a map found elsewhere, evaluated in this recipe's setting
+        params = b.load(r.pmd.map_file)
+    else:
+        params = b.load(where / "map.json") if (where / "map.json").exists() else search(r, where, b)
     columns = [HELD_OUT] + list(r.pmd.named)
     results = []
     for column in tqdm(columns, desc="pmd: evaluation columns", unit="column"):
@@ -154,7 +160,8 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
         if not path.exists():
             folder.write_json(f"values/{column}.json", json_safe(evaluate_column(r, column, params, b)))
         results.append(json.loads(path.read_text()))
-    gens = [json.loads(x) for x in (where / "generations.jsonl").read_text().splitlines() if x.strip()]
+    log = where / "generations.jsonl"
+    gens = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
     write_text_atomic(folder.path / "table.md", table(r, results, gens, params))
     plot_values(folder.path / "values.png", r, results[0])
     b.plot(folder.path / "map.png", params)
@@ -194,18 +201,21 @@ def table(r: RLRecipe, results: list[dict], gens: list[dict], params=None) -> st
             lines.append(f"- {x['map']}: {mean:+.3f} ± {se:.3f}, learned higher on {int((d > 0).sum())} of {d.size}")
     sweep = sorted({x["eta"] for x in held["runs"]})
     if len(sweep) > 1:
-        lines += ["", f"Baselines at other step sizes ({name[HELD_OUT]}): with exact Q a larger step is better, and "
-                      "a learned map can learn a larger effective step", "",
+        lines += ["", f"Every map at other step sizes ({name[HELD_OUT]}; the learned map was searched at eta {p.eta:g}): "
+                      "a larger step is often better, and a learned map can learn a larger effective step", "",
                   "| map | " + " | ".join(f"eta {e:g}" for e in sweep) + " |", "|---|" + "---:|" * len(sweep)]
         for m in maps:
             by_eta = {x["eta"]: x for x in held["runs"] if x["map"] == m}
             lines.append(f"| {m} | " + " | ".join(_cell(np.asarray(by_eta[e]["values"])) if e in by_eta else ""
                                                   for e in sweep) + " |")
     s = p.strategy
-    lines += ["", f"Search: {s.name} ({s.shaping}), population {s.population}, sigma {s.sigma:g}, {len(gens)} generations "
-                  f"on {p.train.count} random {'x'.join(map(str, p.train.shape))} configurations from {p.init}; fitness "
-                  f"({p.objective}) mean {gens[0]['mean']:.3f} in the first generation, {gens[-1]['mean']:.3f} in the last; "
-                  f"{sum(g['wall_s'] for g in gens):.0f} s"]
+    if p.map_file is not None:
+        lines += ["", f"The learned map is {p.map_file}, found elsewhere: no search in this run"]
+    elif gens:
+        lines += ["", f"Search: {s.name} ({s.shaping}), population {s.population}, sigma {s.sigma:g}, {len(gens)} generations "
+                      f"on {p.train.count} random {'x'.join(map(str, p.train.shape))} configurations from {p.init}; fitness "
+                      f"({p.objective}) mean {gens[0]['mean']:.3f} in the first generation, {gens[-1]['mean']:.3f} in the last; "
+                      f"{sum(g['wall_s'] for g in gens):.0f} s"]
     if p.estimator == "gae" and params is not None:
         from .pmd_sgd import rise
 

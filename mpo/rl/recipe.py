@@ -177,7 +177,8 @@ class PMDSearchSpec:
     strategy: PMDStrategySpec = field(default_factory=PMDStrategySpec)
     generations: int = 512
     baselines: list[Any] = field(default_factory=lambda: ["negentropy", "l2"])  # omega-potentials
-    baseline_etas: list[float] = field(default_factory=list)  # the baselines also at these steps (held-out random)
+    baseline_etas: list[float] = field(default_factory=list)  # every map also at these steps (held-out random)
+    map_file: str | None = None  # a found map (<run>/search/map.json) to evaluate here instead of searching
 
 
 @dataclass
@@ -445,7 +446,35 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
         except ConfigError as e:
             raise fail(source, f"pmd.baselines.{i}", str(e)) from None
     hidden = p.hidden if p.hidden is not None else (126 if p.estimator == "gae" else 12)
-    return dataclasses.replace(r, pmd=dataclasses.replace(p, hidden=hidden))
+    p = dataclasses.replace(p, hidden=hidden)
+    if p.map_file is not None:
+        p = dataclasses.replace(p, map_file=_pmd_map_file(p, source))
+    return dataclasses.replace(r, pmd=p)
+
+
+def _pmd_map_file(p: PMDSearchSpec, source: str) -> str:
+    """``pmd.map_file`` found as every recipe path is, read now (a wrong file fails before work), and
+    recorded as the absolute path it resolved to."""
+    from mpo.errors import ConfigError
+    from mpo.recipe import find_path
+
+    found = find_path(p.map_file, source) if isinstance(p.map_file, str) else None
+    if found is None:
+        raise fail(source, "pmd.map_file", f"{p.map_file}: map file not found (looked in the current folder and "
+                                           "beside the recipe; `mpo rl` with method pmd_search writes one: "
+                                           "<run folder>/search/map.json)")
+    if p.estimator == "gae":
+        from .pmd_sgd import load_psi as load, n_params
+    else:
+        from .learned_maps import load_theta as load, n_params
+    try:
+        size = load(found).size
+    except ConfigError as e:
+        raise fail(source, "pmd.map_file", str(e)) from None
+    if size != n_params(p.hidden):
+        raise fail(source, "pmd.map_file", f"{found}: {size} parameters, but estimator {p.estimator} with hidden "
+                                           f"{p.hidden} has {n_params(p.hidden)}; set pmd.hidden to the map's")
+    return str(found)
 
 
 def sgd_config(p: PMDSearchSpec):
