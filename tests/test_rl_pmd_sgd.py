@@ -71,6 +71,7 @@ def test_a_constant_learned_phi_inv_is_reported_as_a_step_size_not_a_mirror_map(
     flat[2 + 12:] = [0.0, 0.4, 0.4, 0.4, 0.4, 0.0]  # (x)+ units switched on, but zero on [0, 1]; x^3, e^x off
     assert ps.rise(flat) == 0.0
     p = SimpleNamespace(estimator="gae", iterations=2, eta=0.1, noise=0.0, objective="final", init="negentropy",
+                        map_file=None,
                         test=SimpleNamespace(shape=[3, 3]), train=SimpleNamespace(count=2, shape=[3, 3]),
                         strategy=SimpleNamespace(name="open_es", shaping="pair_rank", population=4, sigma=0.05))
     r = SimpleNamespace(name="t", pmd=p)
