@@ -11,12 +11,9 @@ from __future__ import annotations
 
 import csv
 import io
-import logging
 from pathlib import Path
 
 from mpo.run_folder import write_text_atomic
-
-log = logging.getLogger("bench_mujoco.report")
 
 AGENT_NAMES = {"tla": {"good": "target agent", "bad": "original agent"},
                "hopper": {"good": "expert agent", "bad": "bad agent"}}

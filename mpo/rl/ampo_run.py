@@ -41,10 +41,9 @@ def config_of(recipe: RLRecipe, env: str, row):
 def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
     """All seeds of one (environment, row): curves, final return, wall time and throughput."""
     import numpy as np
+    from tqdm import tqdm
 
     from .ampo import final_returns, run_seeds
-
-    from tqdm import tqdm
 
     cfg = config_of(recipe, env, row)
     start = time.perf_counter()

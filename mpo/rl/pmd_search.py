@@ -160,8 +160,8 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
         if not path.exists():
             folder.write_json(f"values/{column}.json", json_safe(evaluate_column(r, column, params, b)))
         results.append(json.loads(path.read_text()))
-    log = where / "generations.jsonl"
-    gens = [json.loads(x) for x in log.read_text().splitlines() if x.strip()] if log.exists() else []
+    history = where / "generations.jsonl"  # absent with map_file: no search in this run
+    gens = [json.loads(x) for x in history.read_text().splitlines() if x.strip()] if history.exists() else []
     write_text_atomic(folder.path / "table.md", table(r, results, gens, params))
     plot_values(folder.path / "values.png", r, results[0])
     b.plot(folder.path / "map.png", params)
