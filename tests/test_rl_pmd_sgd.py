@@ -71,7 +71,7 @@ def test_a_constant_learned_phi_inv_is_reported_as_a_step_size_not_a_mirror_map(
     flat[2 + 12:] = [0.0, 0.4, 0.4, 0.4, 0.4, 0.0]  # (x)+ units switched on, but zero on [0, 1]; x^3, e^x off
     assert ps.rise(flat) == 0.0
     p = SimpleNamespace(estimator="gae", iterations=2, eta=0.1, noise=0.0, objective="final", init="negentropy",
-                        map_file=None,
+                        map_file=None, rise=None,
                         test=SimpleNamespace(shape=[3, 3]), train=SimpleNamespace(count=2, shape=[3, 3]),
                         strategy=SimpleNamespace(name="open_es", shaping="pair_rank", population=4, sigma=0.05))
     r = SimpleNamespace(name="t", pmd=p)
@@ -80,6 +80,31 @@ def test_a_constant_learned_phi_inv_is_reported_as_a_step_size_not_a_mirror_map(
     gens = [{"mean": 1.0, "wall_s": 1.0}]
     assert "what was learned is a step size, not a mirror map" in pmd_search.table(r, [held], gens, flat)
     assert "step size, not a mirror map" not in pmd_search.table(r, [held], gens, ps.psi0("negentropy", 6))
+
+
+def test_scaling_to_a_rise_keeps_the_maps_shape_and_a_constant_map_ranks_last(grids, jax_x64):
+    """``pmd.rise``: the search learns phi^-1's shape at a fixed scale, so it cannot shrink the proximal
+    term away (what the free-scale search found); a constant phi^-1 has no shape and gets NaN."""
+    from mpo.es import StrategySpec, member_keys
+
+    rng = np.random.default_rng(2)
+    p = jnp.linspace(1e-3, 1.0, 50)
+    neg = ps.psi0("negentropy", 6)
+    np.testing.assert_allclose(np.asarray(ps.scaled_to_rise(neg, np.log(1e3))), neg, rtol=1e-13)
+    for _ in range(3):
+        psi = rng.normal(size=ps.n_params(6))
+        psi[1] = abs(psi[1])  # some rise
+        scaled = np.asarray(ps.scaled_to_rise(jnp.asarray(psi), 2.5))
+        assert ps.rise(scaled) == pytest.approx(2.5, rel=1e-12)
+        before = np.asarray(ps.learned_phi_inv(jnp.asarray(psi))(p, jnp.log(p)))
+        after = np.asarray(ps.learned_phi_inv(jnp.asarray(scaled))(p, jnp.log(p)))
+        np.testing.assert_allclose(after - after[0], (before - before[0]) * 2.5 / ps.rise(psi), rtol=1e-10, atol=1e-12)
+    flat = neg.copy()
+    flat[1] = -0.3  # b clamped to 0, every unit off: constant
+    assert np.isnan(np.asarray(ps.scaled_to_rise(flat, 2.5))).all()
+    spec = StrategySpec("open_es", 4, shaping="pair_rank")
+    out = ps.fitness_fn(grids, SMALL, rise_to=2.5)(np.stack([neg, flat, neg, flat]), member_keys(jax.random.key(0), spec))
+    assert np.isfinite(out[[0, 2]]).all() and np.isnan(out[[1, 3]]).all()
 
 
 @pytest.mark.slow
@@ -106,16 +131,20 @@ def test_antithetic_partners_share_the_configuration_and_the_samples(grids):
 
 
 @pytest.mark.slow
-def test_mpo_rl_pmd_search_with_gae_runs_end_to_end(tmp_path):
+@pytest.mark.parametrize("rise", [None, 2.0])
+def test_mpo_rl_pmd_search_with_gae_runs_end_to_end(tmp_path, rise):
     from mpo.cli import main
 
     out = tmp_path / "run"
     args = ["rl", str(ROOT / "recipes/rl/pmd_search_smoke.yaml"), f"output_dir={out}", "pmd.estimator=gae",
-            "pmd.hidden=6", "pmd.sgd={num_envs: 4, num_steps: 8, epochs: 2}"]
+            "pmd.hidden=6", "pmd.sgd={num_envs: 4, num_steps: 8, epochs: 2}"] + ([f"pmd.rise={rise}"] if rise else [])
     assert main(args) == 0
-    assert "SGD (GAE-estimated Q)" in (out / "table.md").read_text()
+    table = (out / "table.md").read_text()
+    assert "SGD (GAE-estimated Q)" in table and ("scaled to rise 2" in table) == bool(rise)
     found = json.loads((out / "search/map.json").read_text())
     assert found["format"] == ps.FORMAT and len(found["psi"]) == ps.n_params(6) and found["estimator"] == "gae"
+    if rise:  # the map file is the scaled map: evaluation and map_file need no rise
+        assert found["rise"] == rise and ps.rise(np.asarray(found["psi"])) == pytest.approx(rise, rel=1e-9)
     assert (out / "map.png").stat().st_size > 0 and (out / "DONE").is_file()
 
 
@@ -132,4 +161,16 @@ def test_bad_gae_settings_are_refused_before_work(override, message, capsys):
     from mpo.cli import main
 
     assert main(["rl", str(ROOT / "recipes/rl/pmd_search_smoke.yaml"), "pmd.estimator=gae", override, "--dry-run"]) == 2
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("overrides, message", [
+    (["pmd.rise=2"], "pmd.rise: only read with estimator: gae"),
+    (["pmd.estimator=gae", "pmd.hidden=6", "pmd.rise=-1"], "pmd.rise: expected a number > 0"),
+    (["pmd.estimator=gae", "pmd.hidden=6", "pmd.rise=.inf"], "pmd.rise: expected a finite number"),
+])
+def test_bad_rise_is_refused_before_work(overrides, message, capsys):
+    from mpo.cli import main
+
+    assert main(["rl", str(ROOT / "recipes/rl/pmd_search_smoke.yaml"), *overrides, "--dry-run"]) == 2
     assert message in capsys.readouterr().err

@@ -62,6 +62,7 @@ class Backend(NamedTuple):
     save: Callable  # (path, params, **provenance)
     load: Callable  # (path) -> params
     plot: Callable  # (path, params)
+    to_map: Callable  # (search coordinates) -> the map they stand for (``pmd.rise``: scaled)
 
 
 def backend(r: RLRecipe) -> Backend:
@@ -76,17 +77,27 @@ def backend(r: RLRecipe) -> Backend:
             lambda mdps: lm.fitness_fn(mdps, etas(p.eta), objective=p.objective, noise=p.noise),
             lambda th, mdps, eta, seed: lm.run_learned(th, mdps, etas(eta), noise=p.noise, seed=seed),
             lambda spec, mdps, eta, seed: run_pmd_batch(mdps, spec, etas(eta), noise=p.noise, seed=seed).value,
-            lm.save_theta, lm.load_theta, plot_phi)
+            lm.save_theta, lm.load_theta, plot_phi, lambda theta: theta)
     from . import pmd_sgd as ps
 
     cfg = sgd_config(p)
+
+    def to_map(psi):  # a constant phi^-1 cannot be scaled: kept as it is (the table says so)
+        import jax
+
+        if p.rise is None:
+            return psi
+        with jax.enable_x64(True):
+            scaled = np.asarray(ps.scaled_to_rise(np.asarray(psi, np.float64), p.rise))
+        return scaled if np.isfinite(scaled).all() else np.asarray(psi, np.float64)
+
     return Backend(
         ps.psi0(p.init, p.hidden),
-        lambda mdps: ps.fitness_fn(mdps, cfg, objective=p.objective),
+        lambda mdps: ps.fitness_fn(mdps, cfg, objective=p.objective, rise_to=p.rise),
         lambda psi, mdps, eta, seed: ps.run_batch(mdps, ps.learned_phi_inv, psi, cfg.replace(eta=eta), seed).value,
         lambda spec, mdps, eta, seed: ps.run_batch(mdps, lambda _: ps.named_phi_inv(spec), None, cfg.replace(eta=eta),
                                                    seed).value,
-        ps.save_psi, ps.load_psi, plot_phi_inv)
+        ps.save_psi, ps.load_psi, plot_phi_inv, to_map)
 
 
 def search(r: RLRecipe, folder: Path, b: Backend) -> np.ndarray:
@@ -96,16 +107,17 @@ def search(r: RLRecipe, folder: Path, b: Backend) -> np.ndarray:
     p = r.pmd
     provenance = {"train": dataclasses.asdict(p.train), "gamma": p.gamma, "iterations": p.iterations, "eta": p.eta,
                   "estimator": p.estimator, "sgd": dataclasses.asdict(sgd_config(p)) if p.estimator == "gae" else None,
-                  "noise": p.noise, "objective": p.objective, "strategy": dataclasses.asdict(p.strategy)}
+                  "noise": p.noise, "objective": p.objective, "rise": p.rise, "strategy": dataclasses.asdict(p.strategy)}
 
     def on_generation(g, mean, stats):
-        b.save(folder / "current_map.json", mean, generation=g + 1, **provenance)
+        b.save(folder / "current_map.json", b.to_map(mean), generation=g + 1, **provenance)
 
     result = es.search(b.fitness(family(p.train, p.gamma)), b.x0, p.strategy, p.generations, seed=r.seed,
                        folder=folder, on_generation=on_generation)
-    b.save(folder / "map.json", result.mean, generations=p.generations, **provenance)
+    found = b.to_map(result.mean)
+    b.save(folder / "map.json", found, generations=p.generations, **provenance)
     plot_fitness(folder / "fitness.png", result.generations, "map search on Grid-World", "fitness (value of PMD)")
-    return np.asarray(result.mean, np.float64)
+    return np.asarray(found, np.float64)
 
 
 def column_mdps(r: RLRecipe, column: str):
@@ -213,7 +225,8 @@ def table(r: RLRecipe, results: list[dict], gens: list[dict], params=None) -> st
         lines += ["", f"The learned map is {p.map_file}, found elsewhere: no search in this run"]
     elif gens:
         lines += ["", f"Search: {s.name} ({s.shaping}), population {s.population}, sigma {s.sigma:g}, {len(gens)} generations "
-                      f"on {p.train.count} random {'x'.join(map(str, p.train.shape))} configurations from {p.init}; fitness "
+                      f"on {p.train.count} random {'x'.join(map(str, p.train.shape))} configurations from {p.init}"
+                      + (f", every member's phi^-1 scaled to rise {p.rise:g}" if p.rise is not None else "") + "; fitness "
                       f"({p.objective}) mean {gens[0]['mean']:.3f} in the first generation, {gens[-1]['mean']:.3f} in the last; "
                       f"{sum(g['wall_s'] for g in gens):.0f} s"]
     if p.estimator == "gae" and params is not None:

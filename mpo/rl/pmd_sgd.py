@@ -132,15 +132,40 @@ def learned_phi_inv(psi) -> Callable:
     return phi_inv
 
 
-def rise(psi, p_min: float = 1e-3) -> float:
+P_MIN = 1e-3  # where a map's rise is measured from
+
+
+def _rise(psi, p_min: float = P_MIN):
+    p = jnp.asarray([p_min, 1.0], psi.dtype)
+    v = learned_phi_inv(psi)(p, jnp.log(p))
+    return v[1] - v[0]
+
+
+def rise(psi, p_min: float = P_MIN) -> float:
     """phi^-1(1) - phi^-1(p_min) of the learned map: how far its mirror coordinates spread over the
     probabilities (negative entropy: 6.91, l2: 0.999). 0 means a constant phi^-1 on [p_min, 1], whose
     Bregman divergence is 0 there: PMD then ascends the surrogate alone, with no proximal term, and the
     "map" is a step size (the network's biases are free, so every unit can sit outside [0, 1])."""
     with jax.enable_x64(True):
-        p = jnp.asarray([p_min, 1.0])
-        v = learned_phi_inv(jnp.asarray(psi, jnp.float64))(p, jnp.log(p))
-        return float(v[1] - v[0])
+        return float(_rise(jnp.asarray(psi, jnp.float64), p_min))
+
+
+def scaled_to_rise(psi, target: float):
+    """``psi`` with phi^-1 multiplied by target / rise(psi), so that the map keeps its shape and rises by
+    ``target`` from p = 0.001 to 1 (a, b and the output weights c times one positive factor: phi^-1 is
+    linear in them). jit- and vmap-able.
+
+    Why: D_h scales with phi^-1, so phi^-1's scale acts as a step size, and with a free scale a search
+    can shrink the proximal term away (a constant phi^-1: docs/rl.md). At a fixed rise it learns the
+    map's shape alone, and the step size stays ``eta``'s. A map constant on [0.001, 1] has no shape to
+    keep: all NaN, which a search ranks last."""
+    psi = jnp.asarray(psi)
+    spread = _rise(psi)
+    factor = target / jnp.where(spread > 0, spread, 1.0)
+    h = (psi.shape[-1] - 2) // 3
+    ones = jnp.ones(2 * h, psi.dtype)
+    scaled = psi * jnp.concatenate([jnp.full(2, factor, psi.dtype), ones, jnp.full(h, factor, psi.dtype)])
+    return jnp.where(spread > 1e-9 * target, scaled, jnp.nan)
 
 
 def psi0(kind: str = "negentropy", hidden: int = HIDDEN) -> np.ndarray:
@@ -256,14 +281,18 @@ def run_batch(mdps: Sequence[TabularMDP], phi_inv_of, params, cfg: SGDPMDConfig,
         return SGDPMDRun(*(np.asarray(x) for x in out))
 
 
-def fitness_fn(mdps: Sequence[TabularMDP], cfg: SGDPMDConfig, *, objective: str = "final"):
+def fitness_fn(mdps: Sequence[TabularMDP], cfg: SGDPMDConfig, *, objective: str = "final",
+               rise_to: float | None = None):
     """An ``mpo.es.search`` fitness over the learned phi^-1's parameters: member i trains on the MDP its
-    key draws, with that key's samples (antithetic partners share both); the final or the mean value."""
+    key draws, with that key's samples (antithetic partners share both); the final or the mean value.
+    ``rise_to``: each member's map is first ``scaled_to_rise`` (the search then learns shapes only)."""
     if objective not in ("final", "mean"):
         raise ConfigError(f"objective: expected final or mean, got {objective!r}")
     P, r, mu, gamma = stack_mdps(mdps)
 
     def one(psi, key, P, r, mu, gamma):
+        if rise_to is not None:
+            psi = scaled_to_rise(psi, rise_to)
         k_mdp, k_run = jax.random.split(key)
         i = jax.random.randint(k_mdp, (), 0, len(mdps))
         v = pmd_sgd(P[i], r[i], mu[i], gamma[i], k_run, learned_phi_inv(psi), cfg).value

@@ -179,6 +179,7 @@ class PMDSearchSpec:
     baselines: list[Any] = field(default_factory=lambda: ["negentropy", "l2"])  # omega-potentials
     baseline_etas: list[float] = field(default_factory=list)  # every map also at these steps (held-out random)
     map_file: str | None = None  # a found map (<run>/search/map.json) to evaluate here instead of searching
+    rise: float | None = None  # estimator gae: every member's phi^-1 scaled to this rise (shape only); null: free
 
 
 @dataclass
@@ -435,8 +436,12 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
             n_params(p.hidden if p.hidden is not None else 126)
         except ConfigError as e:
             raise fail(source, "pmd.sgd" if "hidden" not in str(e) else "pmd.hidden", str(e)) from None
-    elif p.sgd:
-        raise fail(source, "pmd.sgd", "only read with estimator: gae; remove it")
+        if p.rise is not None and (isinstance(p.rise, bool) or not 0 < p.rise < float("inf")):
+            raise fail(source, "pmd.rise", f"expected a number > 0 (the negative entropy's rise is ln 1000 = 6.908) "
+                                           f"or null, got {p.rise!r}")
+    elif p.sgd or p.rise is not None:
+        key = "pmd.sgd" if p.sgd else "pmd.rise"
+        raise fail(source, key, "only read with estimator: gae; remove it")
     for where, x in [("pmd.eta", p.eta)] + [(f"pmd.baseline_etas.{i}", x) for i, x in enumerate(p.baseline_etas)]:
         if not x > 0:
             raise fail(source, where, f"expected a number > 0, got {x}")
