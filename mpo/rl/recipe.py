@@ -436,7 +436,7 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
             n_params(p.hidden if p.hidden is not None else 126)
         except ConfigError as e:
             raise fail(source, "pmd.sgd" if "hidden" not in str(e) else "pmd.hidden", str(e)) from None
-        if p.rise is not None and (isinstance(p.rise, bool) or not 0 < p.rise < float("inf")):
+        if p.rise is not None and (isinstance(p.rise, bool) or not p.rise > 0):  # inf: refused by the loader
             raise fail(source, "pmd.rise", f"expected a number > 0 (the negative entropy's rise is ln 1000 = 6.908) "
                                            f"or null, got {p.rise!r}")
     elif p.sgd or p.rise is not None:
