@@ -102,11 +102,16 @@ def logits(xp, params: Mapping[str, Any], obs, config: PolicyConfig):
     if config.normalize_observations:
         x = (x - params["normalizer/mean"]) / params["normalizer/std"]
     n = len(config.hidden)
+    dense = _dense if xp is np else _jax_rules().dense
     for i in range(n + 1):
-        x = x @ params[f"policy/hidden_{i}/kernel"] + params[f"policy/hidden_{i}/bias"]
+        x = dense(x, params[f"policy/hidden_{i}/kernel"], params[f"policy/hidden_{i}/bias"])
         if i < n:
             x = _swish(xp, x)
     return x
+
+
+def _dense(x, kernel, bias):
+    return x @ kernel + bias
 
 
 def loc_scale(xp, params, obs, config: PolicyConfig):
@@ -151,7 +156,8 @@ _JAX_RULES = None
 
 
 def _jax_rules():
-    """The swish and the Gaussian log-density for JAX, with their derivatives written out.
+    """The dense layer, the swish and the Gaussian log-density for JAX, with their derivatives
+    written out.
 
     The values are the functions above, bit for bit. The derivatives are the textbook ones
     (swish' = sigma + swish (1 - sigma); d/dloc = z / scale, d/ds = (z^2 - 1) / scale * sigma(s)),
@@ -159,7 +165,13 @@ def _jax_rules():
     (``benchmarks/inner_loop.py``; tests/test_bench_policy.py checks them against autodiff). The
     head's rule is reverse mode (``custom_vjp``: its cotangent is one concatenation, where a
     transposed forward rule makes XLA:CPU recompute the head inside a slow pad fusion), so
-    ``jax.jvp`` through ``log_prob`` is refused; nothing here uses forward mode."""
+    ``jax.jvp`` through ``log_prob`` is refused; nothing here uses forward mode.
+
+    The dense layer's kernel gradient x^T g is the same contraction autodiff writes, over the rows
+    flattened to one axis behind a unit batch axis. Autodiff contracts over the (trajectory, step)
+    axes as they come, and XLA:CPU then copies each layer's cotangent transposed and runs a slower
+    contraction: 23% of a pair epoch went to the five kernel gradients and their copies. Written
+    this way the copies are gone and the trained weights are the same bits."""
     global _JAX_RULES
     if _JAX_RULES is None:
         import functools
@@ -196,7 +208,23 @@ def _jax_rules():
 
         normal_logpdf.defvjp(_fwd, _bwd)
 
-        _JAX_RULES = types.SimpleNamespace(swish=swish, normal_logpdf=normal_logpdf)
+        @jax.custom_vjp
+        def dense(x, kernel, bias):
+            return _dense(x, kernel, bias)
+
+        def _dense_fwd(x, kernel, bias):
+            return _dense(x, kernel, bias), (x, kernel)
+
+        def _dense_bwd(residuals, g):
+            x, kernel = residuals
+            rows_x = x.reshape(1, -1, x.shape[-1])  # (1, rows, in): the unit axis is what XLA:CPU needs
+            rows_g = g.reshape(1, -1, g.shape[-1])
+            d_kernel = jnp.einsum("crk,crj->ckj", rows_x, rows_g)[0]
+            return g @ kernel.T, d_kernel, rows_g.sum((0, 1))
+
+        dense.defvjp(_dense_fwd, _dense_bwd)
+
+        _JAX_RULES = types.SimpleNamespace(dense=dense, swish=swish, normal_logpdf=normal_logpdf)
     return _JAX_RULES
 
 

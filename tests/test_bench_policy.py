@@ -89,8 +89,9 @@ def _log_prob_by_autodiff(jnp, params, obs, raw, config):
 
 
 def test_jax_log_prob_derivatives_match_autodiff_in_float64():
-    """The swish's and the Gaussian head's hand-written derivatives (policy._jax_rules) against
-    autodiff of the same formula, in float64, for parameters, observations and stored actions."""
+    """The dense layers', the swish's and the Gaussian head's hand-written derivatives
+    (policy._jax_rules) against autodiff of the same formula, in float64, for parameters,
+    observations and stored actions, on rows and on a vmapped stack of (trajectory, step) rows."""
     jax = pytest.importorskip("jax")
     import jax.numpy as jnp
 
@@ -119,6 +120,19 @@ def test_jax_log_prob_derivatives_match_autodiff_in_float64():
                                            err_msg=k)
         np.testing.assert_allclose(ours[1], ref[1], rtol=1e-10, atol=1e-12 * np.abs(ref[1]).max())
         np.testing.assert_allclose(ours[2], ref[2], rtol=1e-10, atol=1e-12 * np.abs(ref[2]).max())
+
+        # as training calls it: a stack of agents (vmap) over (trajectory, step) rows
+        stack = {k: jnp.stack([v, v * 0.9]) for k, v in params.items()}
+        obs3, raw3 = obs.reshape(5, 10, 6), raw.reshape(5, 10, 3)
+
+        def per_agent(f):
+            return lambda p: jax.grad(lambda q: jnp.sum(f(jnp, q, obs3, raw3, config) * jnp.linspace(-1.0, 2.0, 50).reshape(5, 10)))(p)
+
+        ours = jax.vmap(per_agent(pol.log_prob))(stack)
+        ref = jax.vmap(per_agent(_log_prob_by_autodiff))(stack)
+        for k in ref:
+            if k.startswith("policy/"):
+                np.testing.assert_allclose(ours[k], ref[k], rtol=1e-10, atol=1e-12 * np.abs(ref[k]).max(), err_msg=k)
 
 
 def test_jax_log_prob_value_is_the_numpy_formula_and_gradients_stay_finite():
