@@ -29,6 +29,7 @@ x86-64, and a thread pool of 2 (``PJRT_NPROC``), the size of the machines the RE
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import os
 import platform
@@ -56,6 +57,23 @@ class Stage:
     name: str = ""
     learning_rate: float | None = None  # None: OptimizerSettings.learning_rate
     space: Any = None  # an mpo.search_space.SearchSpace: each agent trains with space.at(its own theta)
+    # the objectives one compiled program holds, this stage's among them (``one_program``): the cells
+    # of a run then compile the network's passes once for all their pair objectives
+    program_objectives: tuple = ()
+
+
+def one_program(objectives) -> tuple:
+    """The distinct pair objectives among ``objectives``, for ``Stage.program_objectives``. SFT-like
+    objectives (``chosen_only``) keep programs of their own, which skip the rejected side's backward
+    pass. Compiling an epoch program takes 1.6-1.9 s on a 2-core CPU: 13% of the quick start's base
+    setting went to its six pair objectives' programs when each compiled its own."""
+    import json
+
+    out = {}
+    for obj in objectives:
+        if not obj.chosen_only:
+            out.setdefault(json.dumps(obj.to_dict(), sort_keys=True, default=str), obj)
+    return tuple(out.values())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -185,29 +203,32 @@ _EPOCH_FNS: dict = {}
 
 
 def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                 with_reference: bool, space=None) -> Callable:
+                 with_reference: bool, space=None, objectives: tuple = ()) -> Callable:
     """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
-    objective, whatever its length) reuse one compiled program instead of compiling it again, and a
-    search compiles its space's program once, not once per candidate."""
+    objective, whatever its length) or a program (``objectives``) reuse one compiled program instead
+    of compiling it again, and a search compiles its space's program once, not once per candidate."""
     import json
 
-    what = objective if space is None else space.base
-    key = (json.dumps(what.to_dict(), sort_keys=True, default=str), None if space is None else (space.kind, space.names),
-           config, optimizer, n_rows, with_reference)
+    whats = objectives or (objective if space is None else space.base,)
+    key = (tuple(json.dumps(w.to_dict(), sort_keys=True, default=str) for w in whats),
+           None if space is None else (space.kind, space.names), config, optimizer, n_rows, with_reference)
     if key not in _EPOCH_FNS:
         if len(_EPOCH_FNS) > 64:
             _EPOCH_FNS.clear()
-        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, with_reference, space)
+        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, with_reference, space, objectives)
     return _EPOCH_FNS[key]
 
 
 def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                  with_reference: bool, space=None) -> Callable:
-    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta) -> (train, opt_state,
-    keys, metrics)`` for a stack of agents, jitted once.
+                  with_reference: bool, space=None, objectives: tuple = ()) -> Callable:
+    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta, which) -> (train,
+    opt_state, keys, metrics)`` for a stack of agents, jitted once.
 
     ``epoch`` (the epoch's index in its stage) and ``stage_steps`` (the stage's number of optimiser
-    steps, for ``progress``) are traced, so stages of any length share one program.
+    steps, for ``progress``) are traced, so stages of any length share one program. With
+    ``objectives`` (pair objectives, ``one_program``) the loss is a ``lax.switch`` over them on the
+    traced index ``which``, one for the whole stack of agents, so only the chosen objective runs and
+    one program serves them all (``objective`` is then unused).
 
     Every argument but ``data`` and ``epoch`` has a leading agent axis: trainable and fixed params,
     optimiser state, shuffling keys, reference logps (A, N, 2) or None, and, with ``space``, each
@@ -217,25 +238,38 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
     import jax.numpy as jnp
     import optax
 
+    if any(o.chosen_only for o in objectives):
+        raise ValueError("objectives: chosen-only objectives (SFT) keep a program of their own (one_program)")
     mb = optimizer.minibatch_size
     steps = n_rows // mb
     opt = optax.chain(optax.clip_by_global_norm(optimizer.max_grad_norm), optax.adam(optimizer.learning_rate))
 
-    def loss_fn(train, fixed, data, idx, ref, progress, theta):
-        obj = objective if space is None else space.at(theta)
-        params = {**train, **fixed}
-        lc, lr = _pair_logps(params, data, idx, config, together=space is not None or not objective.chosen_only)
+    def pair_loss(obj, lc, lr, ref_rows, len_rows, progress):
         kw = {}
-        if objective.needs_reference:
-            kw.update(ref_logp_chosen=ref[idx, 0], ref_logp_rejected=ref[idx, 1])
+        if obj.needs_reference:
+            kw.update(ref_logp_chosen=ref_rows[:, 0], ref_logp_rejected=ref_rows[:, 1])
         # lengths (steps) always: objectives that do not use them ignore them
-        kw.update(len_chosen=data["len_c"][idx].astype(lc.dtype), len_rejected=data["len_r"][idx].astype(lc.dtype))
-        if objective.needs_progress:
+        kw.update(len_chosen=len_rows[0], len_rejected=len_rows[1])
+        if obj.needs_progress:
             kw.update(progress=jnp.full(lc.shape, progress, lc.dtype))
-        loss = jnp.mean(obj(mpo.PairBatch(lc, lr, **kw)))
+        return jnp.mean(obj(mpo.PairBatch(lc, lr, **kw)))
+
+    def loss_fn(train, fixed, data, idx, ref, progress, theta, which):
+        params = {**train, **fixed}
+        together = space is not None or bool(objectives) or not objective.chosen_only
+        lc, lr = _pair_logps(params, data, idx, config, together=together)
+        ref_rows = None if ref is None else ref[idx]
+        len_rows = jnp.stack([data["len_c"][idx], data["len_r"][idx]]).astype(lc.dtype)
+        if space is not None:
+            loss = pair_loss(space.at(theta), lc, lr, ref_rows, len_rows, progress)
+        elif objectives:
+            branches = [functools.partial(pair_loss, o) for o in objectives]
+            loss = jax.lax.switch(which, branches, lc, lr, ref_rows, len_rows, progress)
+        else:
+            loss = pair_loss(objective, lc, lr, ref_rows, len_rows, progress)
         return loss, (lc, lr)
 
-    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch, stage_steps):
+    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch, stage_steps, which):
         key, sub = jax.random.split(key)
         order = jax.random.permutation(sub, n_rows)[: steps * mb].reshape(steps, mb)
 
@@ -244,7 +278,7 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
             idx, i = xs
             progress = jnp.minimum((epoch * steps + i) / jnp.maximum(stage_steps - 1, 1), 1.0)
             (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress,
-                                                                                    theta)
+                                                                                    theta, which)
             updates, opt_state = opt.update(grads, opt_state, train)
             train = optax.apply_updates(train, updates)
             gnorm = optax.tree.norm(grads)
@@ -256,15 +290,30 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
 
     ref_axis = 0 if with_reference else None
     theta_axis = 0 if space is not None else None
-    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None, None))
+    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None, None, None))
 
     @jax.jit
-    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta=None):
-        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch, stage_steps)
+    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta=None, which=0):
+        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch, stage_steps, which)
 
     epoch_fn.init_opt = jax.jit(jax.vmap(opt.init))  # jitted: op by op it took most of a second
     epoch_fn.steps = steps
     return epoch_fn
+
+
+def _stage_program(stage: Stage, where: str, si: int) -> tuple[tuple, int]:
+    """(the objectives of the stage's program, the index of its own among them); ((), 0) for a program
+    of its own (no ``program_objectives``, a chosen-only objective, or a searched space)."""
+    import json
+
+    if stage.space is not None or not stage.program_objectives or stage.objective.chosen_only:
+        return (), 0
+    names = [json.dumps(o.to_dict(), sort_keys=True, default=str) for o in stage.program_objectives]
+    own = json.dumps(stage.objective.to_dict(), sort_keys=True, default=str)
+    if own not in names:
+        raise ValueError(f"{where}: stage {si} ({stage.name or stage.objective.name}): its objective is not among "
+                         "its program_objectives")
+    return tuple(stage.program_objectives), names.index(own)
 
 
 def reference_logps(params_stack, data, config: PolicyConfig, chunk: int = 64):
@@ -360,19 +409,23 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
         obj = stage.objective
         if stage.space is not None and theta is None:
             raise ValueError(f"{where}: stage {si} searches a space; pass theta (agents x {stage.space.dim})")
+        program, which = _stage_program(stage, where, si)
         ref = None
         if obj.needs_reference:
             # the SFT policy of the stage before, or the starting policy for a first stage
             ref_params = {**train, **fixed} if si > 0 else start_policy
             ref = reference_logps(ref_params, jdata, config)
+        elif any(o.needs_reference for o in program):  # the program reads a reference; this objective's branch does not
+            ref = jnp.zeros((n_agents, n_rows, 2), jnp.float32)
         steps_per_epoch = n_rows // optimizer.minibatch_size
         st_optimizer = optimizer if stage.learning_rate is None else dataclasses.replace(optimizer, learning_rate=stage.learning_rate)
-        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, ref is not None, stage.space)
+        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, ref is not None, stage.space, program)
         opt_state = epoch_fn.init_opt(train)
         rows = []
         for e in range(stage.epochs):
             train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e,
-                                                 steps_per_epoch * stage.epochs, theta if stage.space is not None else None)
+                                                 steps_per_epoch * stage.epochs, theta if stage.space is not None else None,
+                                                 which)
             m = {k: np.asarray(v) for k, v in m.items()}  # (A, steps)
             bad = ~np.isfinite(m["loss"]) | ~np.isfinite(m["grad_norm"])
             for a, s in np.argwhere(bad):

@@ -129,6 +129,8 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
 
     # 3. Every cell: train the agents together, evaluate them, write the cell's files.
     cells = [(s, i, spec) for s in settings for i, spec in enumerate(r.objectives)]
+    # one compiled program for every pair objective of the run (a lax.switch picks the cell's own)
+    program = offline.one_program(obj for s, i, _ in cells for obj, _, _ in r.plan(i, s.name))
     shared = SharedStages({SharedStages.key(s.name, plan[0]) for s, i, _ in cells
                            for plan in [r.plan(i, s.name)] if len(plan) > 1} - {None})
     bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
@@ -149,7 +151,8 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         else:
             norm = offline.dataset_normalizer(pool["obs"], pool["length"])
             init = offline.initial_params(config, r.training.agents, "random", r.seed, normalizer=norm)
-        stages = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr) for j, (obj, ep, lr) in enumerate(r.plan(i, s.name))]
+        stages = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr, program_objectives=program)
+                  for j, (obj, ep, lr) in enumerate(r.plan(i, s.name))]
         optimizer = offline.OptimizerSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
         ebar = tqdm(total=sum(st.epochs for st in stages), unit="epoch", leave=False, position=1,
                     desc=f"  {r.training.agents} agents")

@@ -144,6 +144,44 @@ def test_vmapped_agents_train_as_if_each_trained_alone():
     np.testing.assert_array_equal(together["normalizer/mean"], init["normalizer/mean"])
 
 
+def test_one_program_for_the_pair_objectives_trains_each_as_its_own_program_would(monkeypatch):
+    """Stage.program_objectives: one compiled program holds the run's pair objectives (a lax.switch
+    picks the stage's own), and each trains exactly as in a program of its own, whatever else the
+    program holds: a reference-free objective beside reference objectives, TA-MPO's progress, a
+    two-step plan whose SFT stage keeps its own program. Two programs are compiled, not five."""
+    from bench_mujoco import offline
+    from bench_mujoco.offline import Stage
+
+    config = _config()
+    data = _data(3)
+    init = offline.initial_params(config, 2, "random", seed=5)
+    settings = offline.OptimizerSettings(minibatch_size=2, learning_rate=1e-2)
+    sft = mpo.objective("sft")
+    objectives = [mpo.objective("cpo"), mpo.objective("dpo", beta=0.5), mpo.objective("ta_mpo", beta=0.5)]
+    program = offline.one_program([sft, *objectives, mpo.objective("cpo")])
+    assert [o.name for o in program] == ["cpo", "dpo", "ta_mpo"]  # SFT apart, the repeated CPO once
+
+    def plan(obj, shared):
+        first = [Stage(sft, 1, "sft", program_objectives=program if shared else ())] if obj.name == "dpo" else []
+        return first + [Stage(obj, 2, obj.name, program_objectives=program if shared else ())]
+
+    own = {o.name: offline.train_agents(data, plan(o, False), config, init, settings, seed=1) for o in objectives}
+    compiled = []
+    real = offline.make_epoch_fn
+    monkeypatch.setattr(offline, "make_epoch_fn", lambda *a, **k: compiled.append(a[0].name) or real(*a, **k))
+    offline._EPOCH_FNS.clear()
+    for o in objectives:
+        params, metrics = offline.train_agents(data, plan(o, True), config, init, settings, seed=1)
+        for k in params:
+            np.testing.assert_allclose(params[k], own[o.name][0][k], rtol=1e-6, atol=1e-7, err_msg=f"{o.name} {k}")
+        np.testing.assert_allclose(metrics["stages"][-1]["per_epoch"][-1]["loss"],
+                                   own[o.name][1]["stages"][-1]["per_epoch"][-1]["loss"], rtol=1e-6)
+    assert compiled == ["cpo", "sft"]  # the pair program (built for the first stage that needs it) and SFT's
+    with pytest.raises(ValueError, match="not among its program_objectives"):
+        offline.train_agents(data, [Stage(mpo.objective("ipo"), 1, "ipo", program_objectives=program)], config, init,
+                             settings)
+
+
 def _separable_data(config, params, seed=0):
     """Pairs whose chosen raw actions are the policy's means (on the chosen observations) and whose
     rejected ones lie far from them."""
