@@ -1,10 +1,11 @@
 """The offline training inner loop (the bench's and a search's whole cost): agents trained per minute at
 the quick start's scale, this tree against an earlier revision, side by side in one run.
 
-Both trees run the same command, the quick start's training work (7 objectives x 5 agents, 256 rows,
-12 epochs; evaluation cut to one episode, which the figure leaves out), ``mpo bench`` reading the same
-cached datasets, in the order baseline, current, current, baseline (so a drift in the machine's load
-cancels). Each run's ``results.json`` gives the agents trained per minute of training time; the ratio
+Both trees run the same command, the quick start's training work (its 3 settings x 7 objectives x 5
+agents, 256 rows, 12 epochs; evaluation cut to one episode, which the figure leaves out; ``--settings
+base`` for a third of it, where the fixed cost of compiling weighs three times as much), ``mpo bench``
+reading the same cached datasets, in the order baseline, current, current, baseline (so a drift in the
+machine's load cancels). Each run's ``results.json`` gives the agents trained per minute of training time; the ratio
 is current / baseline. The trees' trained weights are compared cell by cell: the hand-written
 derivatives of the policy's swish and Gaussian head (bench_mujoco/policy.py) change gradients in their
 last bits, which training grows, so the figure is |current - baseline| / |baseline - start|, the share
@@ -12,7 +13,7 @@ of what training moved that differs. The 1-episode returns are printed too, but 
 rollouts make any weight difference a different episode; the returns are compared properly over the
 quick start's 20 episodes x 5 agents in docs/bench.md.
 
-    python benchmarks/inner_loop.py [--baseline 6e13c30] [--settings base] [--rounds 2]
+    python benchmarks/inner_loop.py [--baseline 6e13c30] [--settings base mixed noisy-0.3] [--rounds 2]
 """
 
 from __future__ import annotations
@@ -78,7 +79,8 @@ def parameter_differences(base: dict, cur: dict) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--baseline", default="6e13c30", help="the revision to compare with (default: before the speed-ups)")
-    ap.add_argument("--settings", nargs="+", default=["base"], choices=["base", "mixed", "noisy-0.3"])
+    ap.add_argument("--settings", nargs="+", default=["base", "mixed", "noisy-0.3"], choices=["base", "mixed", "noisy-0.3"],
+                    help="the quick start's settings to train (default: all three, the quick start's work)")
     ap.add_argument("--rounds", type=int, default=2, help="baseline-current pairs, alternating (default 2)")
     ap.add_argument("--cache", default=str(ROOT / "runs" / "bench_cache"))
     args = ap.parse_args(argv)
