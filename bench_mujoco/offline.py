@@ -211,7 +211,8 @@ def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: Opti
 
     whats = objectives or (objective if space is None else space.base,)
     key = (tuple(json.dumps(w.to_dict(), sort_keys=True, default=str) for w in whats),
-           None if space is None else (space.kind, space.names), config, optimizer, n_rows, with_reference)
+           None if space is None else (space.kind, space.names), config,
+           dataclasses.replace(optimizer, learning_rate=None), n_rows, with_reference)  # the rate is traced
     if key not in _EPOCH_FNS:
         if len(_EPOCH_FNS) > 64:
             _EPOCH_FNS.clear()
@@ -221,11 +222,12 @@ def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: Opti
 
 def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
                   with_reference: bool, space=None, objectives: tuple = ()) -> Callable:
-    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta, which) -> (train,
-    opt_state, keys, metrics)`` for a stack of agents, jitted once.
+    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta, which,
+    learning_rate) -> (train, opt_state, keys, metrics)`` for a stack of agents, jitted once.
 
-    ``epoch`` (the epoch's index in its stage) and ``stage_steps`` (the stage's number of optimiser
-    steps, for ``progress``) are traced, so stages of any length share one program. With
+    ``epoch`` (the epoch's index in its stage), ``stage_steps`` (the stage's number of optimiser
+    steps, for ``progress``) and ``learning_rate`` (default ``optimizer.learning_rate``) are traced,
+    so stages of any length and rate share one program. With
     ``objectives`` (pair objectives, ``one_program``) the loss is a ``lax.switch`` over them on the
     traced index ``which``, one for the whole stack of agents, so only the chosen objective runs and
     one program serves them all (``objective`` is then unused).
@@ -242,7 +244,9 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
         raise ValueError("objectives: chosen-only objectives (SFT) keep a program of their own (one_program)")
     mb = optimizer.minibatch_size
     steps = n_rows // mb
-    opt = optax.chain(optax.clip_by_global_norm(optimizer.max_grad_norm), optax.adam(optimizer.learning_rate))
+
+    def adam(learning_rate):  # Table 6's optimiser; the rate only scales updates, so init ignores it
+        return optax.chain(optax.clip_by_global_norm(optimizer.max_grad_norm), optax.adam(learning_rate))
 
     def pair_loss(obj, lc, lr, ref_rows, len_rows, progress):
         kw = {}
@@ -269,7 +273,8 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
             loss = pair_loss(objective, lc, lr, ref_rows, len_rows, progress)
         return loss, (lc, lr)
 
-    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch, stage_steps, which):
+    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch, stage_steps, which, learning_rate):
+        opt = adam(learning_rate)
         key, sub = jax.random.split(key)
         order = jax.random.permutation(sub, n_rows)[: steps * mb].reshape(steps, mb)
 
@@ -290,13 +295,14 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
 
     ref_axis = 0 if with_reference else None
     theta_axis = 0 if space is not None else None
-    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None, None, None))
+    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None, None, None, None))
 
     @jax.jit
-    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta=None, which=0):
-        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch, stage_steps, which)
+    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta=None, which=0,
+                 learning_rate=optimizer.learning_rate):
+        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch, stage_steps, which, learning_rate)
 
-    epoch_fn.init_opt = jax.jit(jax.vmap(opt.init))  # jitted: op by op it took most of a second
+    epoch_fn.init_opt = jax.jit(jax.vmap(adam(optimizer.learning_rate).init))  # jitted: op by op it took most of a second
     epoch_fn.steps = steps
     return epoch_fn
 
@@ -425,7 +431,7 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
         for e in range(stage.epochs):
             train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e,
                                                  steps_per_epoch * stage.epochs, theta if stage.space is not None else None,
-                                                 which)
+                                                 which, st_optimizer.learning_rate)
             m = {k: np.asarray(v) for k, v in m.items()}  # (A, steps)
             bad = ~np.isfinite(m["loss"]) | ~np.isfinite(m["grad_norm"])
             for a, s in np.argwhere(bad):

@@ -148,7 +148,8 @@ def test_one_program_for_the_pair_objectives_trains_each_as_its_own_program_woul
     """Stage.program_objectives: one compiled program holds the run's pair objectives (a lax.switch
     picks the stage's own), and each trains exactly as in a program of its own, whatever else the
     program holds: a reference-free objective beside reference objectives, TA-MPO's progress, a
-    two-step plan whose SFT stage keeps its own program. Two programs are compiled, not five."""
+    two-step plan whose SFT stage keeps its own program, a stage with its own learning rate (traced,
+    not compiled in). Two programs are compiled, not five."""
     from bench_mujoco import offline
     from bench_mujoco.offline import Stage
 
@@ -163,7 +164,8 @@ def test_one_program_for_the_pair_objectives_trains_each_as_its_own_program_woul
 
     def plan(obj, shared):
         first = [Stage(sft, 1, "sft", program_objectives=program if shared else ())] if obj.name == "dpo" else []
-        return first + [Stage(obj, 2, obj.name, program_objectives=program if shared else ())]
+        lr = 3e-3 if obj.name == "dpo" else None
+        return first + [Stage(obj, 2, obj.name, lr, program_objectives=program if shared else ())]
 
     own = {o.name: offline.train_agents(data, plan(o, False), config, init, settings, seed=1) for o in objectives}
     compiled = []
