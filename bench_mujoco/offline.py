@@ -62,17 +62,22 @@ class Stage:
     program_objectives: tuple = ()
 
 
+def objective_key(objective: mpo.Objective) -> str:
+    """What identifies an objective for sharing programs and stages: its definition as sorted JSON."""
+    import json
+
+    return json.dumps(objective.to_dict(), sort_keys=True, default=str)
+
+
 def one_program(objectives) -> tuple:
     """The distinct pair objectives among ``objectives``, for ``Stage.program_objectives``. SFT-like
     objectives (``chosen_only``) keep programs of their own, which skip the rejected side's backward
     pass. Compiling an epoch program takes 1.6-1.9 s on a 2-core CPU: 13% of the quick start's base
     setting went to its six pair objectives' programs when each compiled its own."""
-    import json
-
     out = {}
     for obj in objectives:
         if not obj.chosen_only:
-            out.setdefault(json.dumps(obj.to_dict(), sort_keys=True, default=str), obj)
+            out.setdefault(objective_key(obj), obj)
     return tuple(out.values())
 
 
@@ -207,10 +212,8 @@ def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: Opti
     """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
     objective, whatever its length) or a program (``objectives``) reuse one compiled program instead
     of compiling it again, and a search compiles its space's program once, not once per candidate."""
-    import json
-
     whats = objectives or (objective if space is None else space.base,)
-    key = (tuple(json.dumps(w.to_dict(), sort_keys=True, default=str) for w in whats),
+    key = (tuple(objective_key(w) for w in whats),
            None if space is None else (space.kind, space.names), config,
            dataclasses.replace(optimizer, learning_rate=None), n_rows, with_reference)  # the rate is traced
     if key not in _EPOCH_FNS:
@@ -310,12 +313,10 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
 def _stage_program(stage: Stage, where: str, si: int) -> tuple[tuple, int]:
     """(the objectives of the stage's program, the index of its own among them); ((), 0) for a program
     of its own (no ``program_objectives``, a chosen-only objective, or a searched space)."""
-    import json
-
     if stage.space is not None or not stage.program_objectives or stage.objective.chosen_only:
         return (), 0
-    names = [json.dumps(o.to_dict(), sort_keys=True, default=str) for o in stage.program_objectives]
-    own = json.dumps(stage.objective.to_dict(), sort_keys=True, default=str)
+    names = [objective_key(o) for o in stage.program_objectives]
+    own = objective_key(stage.objective)
     if own not in names:
         raise ValueError(f"{where}: stage {si} ({stage.name or stage.objective.name}): its objective is not among "
                          "its program_objectives")

@@ -228,7 +228,9 @@ class SharedStages:
                                  else (stage.objective, stage.epochs, stage.learning_rate))
         if objective.needs_progress:
             return None
-        return (setting, json.dumps(objective.to_dict(), sort_keys=True, default=str), float(lr), int(epochs))
+        from .offline import objective_key
+
+        return (setting, objective_key(objective), float(lr), int(epochs))
 
     def get(self, key):
         return None if key is None else self.states.get(key)

@@ -5,8 +5,8 @@ Both trees run the same command, the quick start's training work (its 3 settings
 agents, 256 rows, 12 epochs; evaluation cut to one episode, which the figure leaves out; ``--settings
 base`` for a third of it, where the fixed cost of compiling weighs three times as much), ``mpo bench``
 reading the same cached datasets, in the order baseline, current, current, baseline (so a drift in the
-machine's load cancels). Each run's ``results.json`` gives the agents trained per minute of training time; the ratio
-is current / baseline. The trees' trained weights are compared cell by cell: the hand-written
+machine's load cancels). Each run's ``results.json`` gives the agents trained per minute of training
+time; the ratio is current / baseline. The trees' trained weights are compared cell by cell: the hand-written
 derivatives of the policy's swish and Gaussian head (bench_mujoco/policy.py) change gradients in their
 last bits, which training grows, so the figure is |current - baseline| / |baseline - start|, the share
 of what training moved that differs. The 1-episode returns are printed too, but evaluation's chaotic
