@@ -118,11 +118,21 @@ def initial_params(config: PolicyConfig, n_agents: int, init: str | Mapping[str,
     return {k: np.repeat(np.asarray(v, np.float32)[None], n_agents, 0) for k, v in init.items()}
 
 
-def trajectory_logp(params, obs, raw, lengths, config: PolicyConfig):
-    """Sum of per-step log-likelihoods over the steps before each trajectory's end: (..., T, *) -> (...)."""
+def trajectory_logp(params, obs, raw, lengths, config: PolicyConfig, rows: bool = False):
+    """Sum of per-step log-likelihoods over the steps before each trajectory's end: (..., T, *) -> (...).
+
+    ``rows``: run the network on the steps flattened to one axis of rows, (..., T, *) -> (rows, *).
+    The values are the same; in a gradient XLA:CPU then gives every layer's elementwise passes and
+    bias sums one shape and merges more of them: a pair objective's epoch (the stacked pass of
+    ``_pair_logps``) runs 1.2x faster, its weights differing in the last bits (sums taken in
+    another order). SFT's two separate passes run 5% slower so and keep the trajectory axes."""
     import jax.numpy as jnp
 
-    lp = log_prob(jnp, params, obs, raw, config)  # (..., T)
+    if rows:
+        lp = log_prob(jnp, params, obs.reshape(-1, obs.shape[-1]), raw.reshape(-1, raw.shape[-1]),
+                      config).reshape(obs.shape[:-1])
+    else:
+        lp = log_prob(jnp, params, obs, raw, config)  # (..., T)
     mask = jnp.arange(obs.shape[-2]) < lengths[..., None]
     return jnp.sum(jnp.where(mask, lp, 0.0), axis=-1)
 
@@ -139,7 +149,7 @@ def _pair_logps(params, data, idx, config, together: bool = True):
         return lc, lr
     n = idx.shape[0]
     both = [jnp.concatenate([data[f"{k}_c"][idx], data[f"{k}_r"][idx]]) for k in ("obs", "raw", "len")]
-    logps = trajectory_logp(params, *both, config)
+    logps = trajectory_logp(params, *both, config, rows=True)
     return logps[:n], logps[n:]
 
 

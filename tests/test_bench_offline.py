@@ -51,7 +51,8 @@ def _stage(name, epochs, **hp):
 # -- log-likelihoods ------------------------------------------------------------------------------------------
 
 
-def test_trajectory_logp_sums_the_valid_steps_only():
+@pytest.mark.parametrize("rows", [False, True])
+def test_trajectory_logp_sums_the_valid_steps_only(rows):
     import jax.numpy as jnp
 
     from bench_mujoco import offline
@@ -67,12 +68,37 @@ def test_trajectory_logp_sums_the_valid_steps_only():
     dead = np.arange(T)[None, :] >= lengths[:, None]
     obs[dead], raw[dead] = 7.0, -3.0
     got = np.asarray(offline.trajectory_logp({k: jnp.asarray(v) for k, v in params.items()}, jnp.asarray(obs),
-                                             jnp.asarray(raw), jnp.asarray(lengths), config))
+                                             jnp.asarray(raw), jnp.asarray(lengths), config, rows=rows))
     p64 = {k: v.astype(np.float64) for k, v in params.items()}
     per_step = log_prob(np, p64, obs.astype(np.float64), raw.astype(np.float64), config)  # (N, T)
     want = np.array([per_step[i, : lengths[i]].sum() for i in range(N)])
     assert got.shape == (N,)
     np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-3)
+
+
+def test_trajectory_logp_on_rows_has_the_gradient_of_the_trajectory_layout():
+    """The stacked pass's rows layout changes only the order of XLA's sums, not the gradient."""
+    import jax
+    import jax.numpy as jnp
+
+    from bench_mujoco import offline
+    from bench_mujoco.policy import init_params
+
+    config = _config()
+    params = {k: jnp.asarray(v) for k, v in init_params(config, seed=6).items()}
+    d = _data(7)
+    obs, raw, lengths = (jnp.asarray(np.stack([d[f"{k}_c"], d[f"{k}_r"]])) for k in ("obs", "raw", "len"))
+
+    def grad(rows):
+        def f(p):
+            lp = offline.trajectory_logp(p, obs, raw, lengths, config, rows=rows)
+            return jnp.sum(lp * jnp.linspace(-1.0, 2.0, lp.size).reshape(lp.shape))
+        return jax.grad(f)(params)
+
+    g0, g1 = grad(False), grad(True)
+    assert set(g0) == set(g1)
+    for k in g0:
+        np.testing.assert_allclose(np.asarray(g1[k]), np.asarray(g0[k]), rtol=2e-5, atol=1e-5 * float(jnp.abs(g0[k]).max()))
 
 
 def test_dataset_normalizer_ignores_steps_after_the_end():
