@@ -125,15 +125,14 @@ def trajectory_logp(params, obs, raw, lengths, config: PolicyConfig, rows: bool 
     The values are the same; in a gradient XLA:CPU then gives every layer's elementwise passes and
     bias sums one shape and merges more of them: a pair objective's epoch (the stacked pass of
     ``_pair_logps``) runs 1.2x faster, its weights differing in the last bits (sums taken in
-    another order). SFT's two separate passes run 5% slower so and keep the trajectory axes."""
+    another order). SFT's two separate passes ran 5% slower on rows, so they keep the trajectory axes."""
     import jax.numpy as jnp
 
+    steps = obs.shape[:-1]  # (..., T)
     if rows:
-        lp = log_prob(jnp, params, obs.reshape(-1, obs.shape[-1]), raw.reshape(-1, raw.shape[-1]),
-                      config).reshape(obs.shape[:-1])
-    else:
-        lp = log_prob(jnp, params, obs, raw, config)  # (..., T)
-    mask = jnp.arange(obs.shape[-2]) < lengths[..., None]
+        obs, raw = obs.reshape(-1, obs.shape[-1]), raw.reshape(-1, raw.shape[-1])
+    lp = log_prob(jnp, params, obs, raw, config).reshape(steps)  # a reshape to its own shape is no operation
+    mask = jnp.arange(steps[-1]) < lengths[..., None]
     return jnp.sum(jnp.where(mask, lp, 0.0), axis=-1)
 
 
