@@ -233,8 +233,8 @@ def _short(space, theta) -> str:
 
 
 def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_dir: Path):
-    """``fitness(population (P, d), keys (P,)) -> (P,)``: train one agent per member, return its mean
-    return (NaN for a member whose training diverged)."""
+    """``fitness(population (P, d), keys (P,), generation) -> (P,)``: train one agent per member, return
+    its mean return (NaN for a member whose training diverged); the generation names its members' file."""
     import jax
     from tqdm import tqdm
 
@@ -250,8 +250,7 @@ def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_di
     optimizer = offline.OptimizerSettings(t.minibatch_size, t.learning_rate, t.max_grad_norm)
     epochs = sum(s.epochs for s in prefix + searched)
 
-    def fitness(population, keys):
-        g = fitness.generation
+    def fitness(population, keys, g):
         everyone = np.asarray(population, np.float32)
         kall = np.asarray(jax.random.key_data(keys), np.uint32)
         mine = distributed.member_slice(everyone.shape[0])  # all members with one process
@@ -300,7 +299,6 @@ def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_di
             log.warning("generation %d, member %d diverged (worst rank): %s", g, a, metrics["non_finite"][str(a)])
         return fit
 
-    fitness.generation = 0  # set by the search loop (_search) before each call
     return fitness
 
 
@@ -308,13 +306,7 @@ def _search(r: DiscoverRecipe, space, fitness, search_dir: Path):
     from mpo import es
     from mpo.objective_file import save_objective
 
-    ckpt = search_dir / "es_state.npz"
-    if ckpt.exists():  # resuming: the next generation is the checkpoint's count
-        with np.load(ckpt, allow_pickle=False) as z:
-            fitness.generation = int(z["generation"])
-
     def on_generation(g, mean, stats):
-        fitness.generation = g + 1  # every process's fitness needs it; the files are the writer's
         if distributed.is_writer():
             save_objective(space.objective(mean), search_dir / "objectives" / f"gen_{g:04d}.json")
             plot_fitness_safe(search_dir.parent, r.name)

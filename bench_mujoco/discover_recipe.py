@@ -123,6 +123,37 @@ class DiscoverRecipe:
         return plan_stages(space.base, self.search.stages, self.training, source, "search")
 
 
+# What each space reads of ``search`` (``stages`` is both's); a key of the other space that is set would
+# be silently ignored, so validation refuses it (a user who switches spaces in an override meant something).
+SPACE_KEYS = {"coefficients": ("objective", "coefficients"),
+              "learned": ("init", "learn", "hidden", "params", "logp_norm", "margin_norm")}
+
+
+def check_space_keys(s: SearchSpec, source: str) -> None:
+    """Refuse the other space's keys when set (not null, not empty, not their default), and a learned
+    space that learns nothing."""
+    defaults = SearchSpec()
+    other = "learned" if s.space == "coefficients" else "coefficients"
+    for key in SPACE_KEYS[other]:
+        value = getattr(s, key)
+        if value not in (None, [], {}) and value != getattr(defaults, key):
+            raise fail(source, f"search.{key}", f"only read with search.space: {other} (search.space is {s.space!r}); "
+                                                f"remove it (in an override: search.{key}={_flow(getattr(defaults, key))}), "
+                                                f"or set search.space: {other}")
+    if s.space == "learned" and s.learn is not None:
+        if not s.learn:
+            raise fail(source, "search.learn", "names no part to learn, so the search has nothing to change: list the "
+                                               "parts (g, psi, phi_inv; those of search.init's class), or null for all")
+        if len(set(s.learn)) != len(s.learn):
+            raise fail(source, "search.learn", f"names a part twice: {s.learn}")
+
+
+def _flow(value) -> str:
+    import yaml
+
+    return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
+
+
 def build_space(s: SearchSpec, source: str, logp_norm):
     from mpo.search_space import SearchSpace
 
@@ -138,7 +169,8 @@ def build_space(s: SearchSpec, source: str, logp_norm):
     except ConfigError as e:
         if str(e).startswith(source):
             raise
-        key = "search.coefficients" if s.space == "coefficients" else "search"
+        key = "search.coefficients" if s.space == "coefficients" else \
+            "search.learn" if "learnable parts" in str(e) else "search.params" if "hyper-parameter" in str(e) else "search"
         raise fail(source, key, str(e)) from None
 
 
@@ -226,6 +258,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> DiscoverRecipe:
         if found is None or not (found / "policy.safetensors").is_file():
             raise fail(source, f"agents.{key}", f"no checkpoint folder {p!r} (a folder with policy.safetensors)")
         setattr(r.agents, key, str(found))
+    check_space_keys(r.search, source)
     space = r.space(source)
     plan = r.plan(space, source)
     if not any(obj is space.base for obj, _, _ in plan):

@@ -58,9 +58,8 @@ def main(argv=None) -> int:
         for g in range(args.generations):
             key, k_ask, k_eval = jax.random.split(key, 3)
             population, state = strategy.ask(k_ask, state, params)
-            fitness.generation = g
             t0 = time.perf_counter()
-            fit = fitness(population, es.member_keys(k_eval, spec))
+            fit = fitness(population, es.member_keys(k_eval, spec), g)
             times.append(round(time.perf_counter() - t0, 2))
             fits.append(float(sum(f for f in fit if f == f) / max(1, sum(f == f for f in fit))))
             members = json.loads((Path(tmp) / "members" / f"gen_{g:04d}.json").read_text())

@@ -4,8 +4,9 @@
     spec = StrategySpec("open_es", population=256, sigma=0.03, sigma_decay=0.999, learning_rate=0.02)
     result = search(fitness, x0, spec, generations=256, seed=0, folder="runs/discover/x")
 
-``fitness(population, keys) -> (P,)`` scores a (P, d) population; higher is better (the driver negates
-it for evosax, which minimises). ``keys[i]`` is the member's random key, and with antithetic sampling
+``fitness(population, keys, generation) -> (P,)`` scores a (P, d) population; higher is better (the
+driver negates it for evosax, which minimises). ``generation`` counts from 0 (a resumed search passes
+the checkpoint's next one), for a fitness that names files or seeds by it. ``keys[i]`` is the member's random key, and with antithetic sampling
 (Open-ES: member i pairs with i + P/2) both members of a pair get the same key, so a pair differs
 only in its perturbation's sign (common random numbers). A non-finite fitness (a diverged member)
 becomes the worst of its generation, is counted in the statistics and does not stop the search.
@@ -13,7 +14,9 @@ becomes the worst of its generation, is counted in the statistics and does not s
 With ``folder``, every generation appends its statistics to ``generations.jsonl`` (best, mean,
 median, worst, sigma, non-finite count, wall seconds) and checkpoints the strategy's state
 (``es_state.npz``: the state's leaves, never a pickle) with the generation and the key; calling
-``search`` again on the folder resumes there and ends where an uninterrupted search ends.
+``search`` again on the folder resumes there (and logs "resuming at generation N of M") and ends where
+an uninterrupted search ends. A checkpoint that cannot be read (truncated, not an npz, another
+problem's) stops the search with a ``FileFormatError`` naming the file and what to do.
 
 Table 7 of the MPO chapter is ``StrategySpec()``'s defaults: Open-ES with 128 antithetic pairs, sigma
 0.03 decaying by 0.999 per generation, Adam at 0.02, centred-rank fitness shaping. ``shaping="pair_rank"``
@@ -25,7 +28,9 @@ task it was scored on (what a multi-task search needs).
 from __future__ import annotations
 
 import json
+import logging
 import time
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Literal
@@ -37,6 +42,8 @@ from .run_folder import atomic_path
 
 STRATEGIES = ("open_es", "snes", "sep_cma_es")
 SHAPINGS = ("centered_rank", "pair_rank")
+
+log = logging.getLogger("mpo.es")
 
 
 def pair_rank_shaping(population, fitness, state, params):
@@ -125,13 +132,20 @@ def _load_state(path: Path, template):
     import jax
     import jax.numpy as jnp
 
-    with np.load(path, allow_pickle=False) as z:
-        leaves, treedef = jax.tree_util.tree_flatten(template)
-        if sum(k.startswith("leaf_") for k in z.files) != len(leaves):
-            raise FileFormatError(f"{path}: a checkpoint of another strategy or problem size; use another folder")
-        restored = [jnp.asarray(z[f"leaf_{i:04d}"], dtype=jnp.asarray(t).dtype) for i, t in enumerate(leaves)]
-        return (jax.tree_util.tree_unflatten(treedef, restored), int(z["generation"]),
-                jax.random.wrap_key_data(jnp.asarray(z["key"])))
+    leaves, treedef = jax.tree_util.tree_flatten(template)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if sum(k.startswith("leaf_") for k in z.files) != len(leaves):
+                raise FileFormatError(f"{path}: a checkpoint of another strategy or problem size; use another folder")
+            restored = [jnp.asarray(z[f"leaf_{i:04d}"], dtype=jnp.asarray(t).dtype) for i, t in enumerate(leaves)]
+            return (jax.tree_util.tree_unflatten(treedef, restored), int(z["generation"]),
+                    jax.random.wrap_key_data(jnp.asarray(z["key"])))
+    except (zipfile.BadZipFile, ValueError, KeyError, OSError, EOFError) as e:
+        # A checkpoint is written atomically, so a damaged one was damaged afterwards (disk, copy, hand).
+        raise FileFormatError(
+            f"{path}: the search's checkpoint cannot be read ({type(e).__name__}: {e}). Delete this file to start "
+            f"the search again from generation 0 (it is seeded: the same generations come out again), or delete "
+            f"the run's output folder to start the whole run afresh") from None
 
 
 def generation_stats(fitness: np.ndarray, sigma, wall_s: float, generation: int) -> dict:
@@ -170,6 +184,10 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
         ckpt, log_path = folder / "es_state.npz", folder / "generations.jsonl"
         if ckpt.exists():
             state, start, key = _load_state(ckpt, state)
+            if start < generations:
+                log.info("resuming at generation %d of %d (from %s)", start, generations, ckpt)
+            else:
+                log.info("all %d generations are done (%s); nothing left to search", generations, ckpt)
             if log_path.exists():  # keep the lines of the generations the checkpoint holds
                 history = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()][:start]
     ask, tell = jax.jit(es.ask), jax.jit(es.tell)
@@ -182,7 +200,7 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
         t0 = time.perf_counter()
         key, k_ask, k_eval, k_tell = jax.random.split(key, 4)
         population, state = ask(k_ask, state, params)
-        fit = np.asarray(fitness(population, member_keys(k_eval, spec)), dtype=np.float64)
+        fit = np.asarray(fitness(population, member_keys(k_eval, spec), g), dtype=np.float64)
         if fit.shape != (spec.population,):
             raise ValueError(f"fitness returned shape {fit.shape}, expected ({spec.population},)")
         worst = np.min(fit[np.isfinite(fit)]) if np.isfinite(fit).any() else 0.0

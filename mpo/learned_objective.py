@@ -44,6 +44,11 @@ def learned_objective(init: str, learn=None, hidden: int = 126, seed: int = 0,
         raise ConfigError(f"learned objectives start at {', '.join(STARTS)}, not {init!r}.{nearest(init, STARTS)}")
     cls, parts, defaults = STARTS[init]
     learn = tuple(parts) if learn is None else tuple(learn)
+    if not learn:
+        raise ConfigError(f"learn names no part: an objective with nothing learned has nothing to search; name some "
+                          f"of {', '.join(parts)} (or leave learn out for all of them)")
+    if len(set(learn)) != len(learn):
+        raise ConfigError(f"learn names a part twice: {list(learn)}")
     for p in learn:
         if p not in parts:
             raise ConfigError(f"{init!r} starts {cls}, whose learnable parts are {', '.join(parts)}; not {p!r}")

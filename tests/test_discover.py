@@ -187,6 +187,15 @@ def test_shipped_discovery_recipes_validate():
     ("comparison.tuning={coefficients: {DPO: [bta]}}", "comparison.tuning.*'DPO' on 'noisy-0.3'.*bta"),
     ("comparison.tuning={seed: 1}", "comparison.tuning.seed"),
     ("comparison.tuning={generations: 0}", "generations"),
+    # a learned space that learns nothing, or keys of the space not searched (they would be ignored)
+    ("search={space: learned, learn: []}", r"toy\.yaml: search\.learn: names no part to learn"),
+    ("search={space: learned, learn: [psi, psi]}", r"search\.learn: names a part twice"),
+    ("search={space: learned, init: dpo, learn: [psi]}", r"search\.learn: .*learnable parts are g, phi_inv"),
+    ("search.space=learned", r"toy\.yaml: search\.objective: only read with search\.space: coefficients"),
+    ("search={space: learned, coefficients: [alpha]}", r"search\.coefficients: only read with search\.space: coeff"),
+    ("search.init=cpo", r"search\.init: only read with search\.space: learned"),
+    ("search.hidden=18", r"search\.hidden: only read with search\.space: learned.*search\.hidden=126"),
+    ("search.learn=[psi]", r"search\.learn: only read with search\.space: learned"),
 ])
 def test_bad_discovery_recipes_are_refused_naming_the_key(override, match):
     with pytest.raises(ConfigError, match=match):
@@ -270,7 +279,7 @@ def test_baselines_tuned_with_a_stated_budget_before_the_comparison(toy_run, tmp
     assert "Not tuned (no numeric hyper-parameters): SFT" in table
 
 
-def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch):
+def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch, capsys, caplog):
     """Killed after its first generation, the search resumes and ends where an uninterrupted one ends."""
     from bench_mujoco import discover
 
@@ -284,7 +293,21 @@ def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch):
     assert not (out / "DONE").exists() and not (out / "objective.json").exists()
     assert len((out / "search" / "generations.jsonl").read_text().splitlines()) == 1
     monkeypatch.undo()
-    _toy(out, "comparison=null")
+    # a damaged checkpoint stops the same command with exit 2, naming the file and the fix
+    from mpo.cli import main
+
+    ckpt = out / "search" / "es_state.npz"
+    intact = ckpt.read_bytes()
+    ckpt.write_bytes(intact[:100])
+    assert main(["discover", str(TOY), f"output_dir={out}", f"dataset.cache_dir={out.parent / 'cache'}",
+                 "comparison=null"]) == 2
+    err = capsys.readouterr().err
+    assert f"{ckpt}: the search's checkpoint cannot be read" in err and "Delete this file" in err
+    assert not (out / "DONE").exists()
+    ckpt.write_bytes(intact)
+    with caplog.at_level("INFO", logger="mpo.es"):  # the resume says where it starts
+        _toy(out, "comparison=null")
+    assert "resuming at generation 1 of 2" in caplog.text
     want = [json.loads(x) for x in (toy_run / "search" / "generations.jsonl").read_text().splitlines()]
     got = [json.loads(x) for x in (out / "search" / "generations.jsonl").read_text().splitlines()]
     for w, g in zip(want, got, strict=True):

@@ -12,7 +12,7 @@ jax = pytest.importorskip("jax")
 TARGET = np.array([0.5, -0.3, 0.2, 0.1], np.float32)
 
 
-def quadratic(population, keys):
+def quadratic(population, keys, generation=0):
     return -np.sum((np.asarray(population) - TARGET) ** 2, axis=1)
 
 
@@ -36,8 +36,8 @@ def test_antithetic_pairs_share_their_keys():
 def test_diverged_members_rank_last_and_the_search_goes_on():
     calls = []
 
-    def fitness(population, keys):
-        f = quadratic(population, keys)
+    def fitness(population, keys, generation):
+        f = quadratic(population, keys, generation)
         f[0] = np.nan  # one member diverges every generation
         calls.append(f)
         return f
@@ -78,3 +78,39 @@ def test_bad_specs():
         StrategySpec(population=7)
     with pytest.raises(ConfigError, match="expected one of"):
         StrategySpec(name="cma")
+
+
+def test_fitness_gets_the_generation_and_a_resume_says_where_it_starts(tmp_path, caplog):
+    spec = StrategySpec("open_es", 8, 0.05, 0.99, 0.05)
+    seen = []
+
+    def fitness(population, keys, generation):
+        seen.append(generation)
+        return quadratic(population, keys)
+
+    search(fitness, np.zeros(4), spec, 3, seed=3, folder=tmp_path, show_progress=False)
+    with caplog.at_level("INFO", logger="mpo.es"):
+        search(fitness, np.zeros(4), spec, 5, seed=3, folder=tmp_path, show_progress=False)
+    assert seen == [0, 1, 2, 3, 4]  # the resumed search passes the checkpoint's next generation
+    assert "resuming at generation 3 of 5" in caplog.text
+    caplog.clear()
+    with caplog.at_level("INFO", logger="mpo.es"):
+        search(fitness, np.zeros(4), spec, 5, seed=3, folder=tmp_path, show_progress=False)
+    assert seen == [0, 1, 2, 3, 4] and "all 5 generations are done" in caplog.text
+
+
+@pytest.mark.parametrize("damage", ["truncate", "not_a_zip", "empty"])
+def test_a_damaged_checkpoint_stops_the_search_naming_the_file_and_the_fix(tmp_path, damage):
+    from mpo.errors import FileFormatError
+
+    spec = StrategySpec("open_es", 8, 0.05, 0.99, 0.05)
+    search(quadratic, np.zeros(4), spec, 2, seed=3, folder=tmp_path, show_progress=False)
+    ckpt = tmp_path / "es_state.npz"
+    data = ckpt.read_bytes()
+    ckpt.write_bytes({"truncate": data[: len(data) // 2], "not_a_zip": b"this is not a checkpoint", "empty": b""}[damage])
+    with pytest.raises(FileFormatError, match=r"es_state\.npz: the search's checkpoint cannot be read.*Delete this file"):
+        search(quadratic, np.zeros(4), spec, 4, seed=3, folder=tmp_path, show_progress=False)
+    ckpt.unlink()  # the fix the message gives: the search starts again and recomputes the same generations
+    again = search(quadratic, np.zeros(4), spec, 4, seed=3, folder=tmp_path, show_progress=False)
+    full = search(quadratic, np.zeros(4), spec, 4, seed=3, folder=tmp_path / "full", show_progress=False)
+    np.testing.assert_array_equal(again.mean, full.mean)

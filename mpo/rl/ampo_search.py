@@ -71,7 +71,7 @@ def make_fitness(cfg, seeds_per_member: int, final_fraction: float):
 
     population_fitness = jax.jit(jax.vmap(member, in_axes=(0, None)))
 
-    def fitness(population, keys):
+    def fitness(population, keys, generation=0):  # generation: unused (the keys carry the randomness)
         return population_fitness(population, jax.random.split(keys[0], seeds_per_member))
 
     return fitness

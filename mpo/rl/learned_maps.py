@@ -243,7 +243,7 @@ def fitness_fn(mdps: Sequence[TabularMDP], etas, *, objective: str = "final", no
 
     batched = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, None, None, None, None)))
 
-    def fitness(population, keys):
+    def fitness(population, keys, generation=0):  # generation: unused (the keys carry the randomness)
         with jax.enable_x64(True):
             out = batched(_f64(population), keys, _f64(P), _f64(r), _f64(mu), _f64(gamma), _f64(etas), _f64(noise))
             return np.asarray(out)

@@ -300,7 +300,7 @@ def fitness_fn(mdps: Sequence[TabularMDP], cfg: SGDPMDConfig, *, objective: str 
 
     batched = jax.jit(jax.vmap(one, in_axes=(0, 0, None, None, None, None)))
 
-    def fitness(population, keys):
+    def fitness(population, keys, generation=0):  # generation: unused (the keys carry the randomness)
         with jax.enable_x64(True):
             return np.asarray(batched(_f64(population), keys, _f64(P), _f64(r), _f64(mu), _f64(gamma)))
 
