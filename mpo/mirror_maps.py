@@ -24,6 +24,7 @@ Two kinds of map:
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping
 
@@ -127,6 +128,10 @@ class MirrorMap:
                 f"mirror map {self.name!r} has no parameter {k!r}; it takes "
                 f"{', '.join(d.params) or 'none'}.{nearest(k, d.params)}"
             )
+        for k, v in self.params.items():  # a number, not text or a truth value: float("1.5") would pass
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise ConfigError(f"mirror map {self.name!r}: parameter {k!r} must be a finite number, got {v!r} "
+                                  f"(write it unquoted, e.g. {k}: {d.params[k]})")
         resolved = {k: float(self.params.get(k, v)) for k, v in d.params.items()}
         problem = d.check(resolved)
         if problem:

@@ -90,6 +90,11 @@ def test_list_objectives_has_every_name():
     (lambda: mpo.objective_from_dict({"nam": "dpo"}), "needs a 'name'"),
     (lambda: mpo.learned_objective("simpo"), "learned objectives start at"),
     (lambda: mpo.learned_objective("dpo", learn=("psi",)), "learnable parts are g, phi_inv"),
+    (lambda: mpo.learned_objective("dpo", learn=()), "learn names no part"),
+    (lambda: mpo.learned_objective("dpo", learn=("g", "g")), "learn names a part twice"),
+    # a mirror map's parameter given as text or a truth value (float("2") would have taken the text)
+    (lambda: mpo.objective("mpo_2s", phi_inv={"name": "tsallis", "q": "2"}), "parameter 'q' must be a finite number, got '2'"),
+    (lambda: mpo.objective("mpo_2s", phi_inv={"name": "tsallis", "q": True}), "parameter 'q' must be a finite number"),
 ])
 def test_clear_errors_for_bad_names_and_values(call, message):
     with pytest.raises(mpo.ConfigError, match=message):

@@ -123,6 +123,10 @@ def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
     ("ampo.rows.1.mirror_map=l3", "unknown omega-potential 'l3'"),
     ("ampo.envs=[CartPol-v1]", "not a gymnax environment"),
     ("ampo.rows.1.name=negentropy", "named twice"),
+    # a map's parameter as text or a truth value, named by its key (not a traceback from the map's code)
+    ("ampo.rows.2.mirror_map={name: tsallis, q: high}",
+     "ampo.rows.2.mirror_map: mirror map 'tsallis': parameter 'q' must be a finite number, got 'high'"),
+    ("ampo.rows.2.mirror_map={name: tsallis, q: true}", "parameter 'q' must be a finite number, got True"),
 ])
 def test_bad_ampo_recipes_are_refused_before_work(override, message, capsys):
     assert main(["rl", str(ROOT / "recipes/rl/ampo_smoke.yaml"), override, "--dry-run"]) == 2

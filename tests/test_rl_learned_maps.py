@@ -173,12 +173,17 @@ def test_mpo_rl_pmd_search_writes_the_tables_maps_and_resumes(tmp_path, capsys):
     ("pmd.init=uniform", "pmd.init"),
     ("ampo.seeds=2", "ampo: only read with method: ampo or ampo_search"),
     ("pmd.map_file=nowhere.json", "pmd.map_file: nowhere.json: map file not found"),
+    ("pmd.gamma=1.0", "pmd.gamma: expected a number in (0, 1), got 1.0"),  # the key written, not pmd.train
+    ("pmd.train.n_objects=0", "pmd.train.n_objects: expected at least 1 object, got 0"),
+    ("pmd.test.n_objects=0", "pmd.test.n_objects: expected at least 1 object"),
+    ('pmd.baselines=[{"name":"tsallis","q":"high"}]', "pmd.baselines.0: mirror map 'tsallis': parameter 'q' must be a finite"),
 ])
 def test_bad_pmd_search_recipes_are_refused_before_work(override, message, capsys):
     from mpo.cli import main
 
     assert main(["rl", str(PMD_SMOKE), *override.split(), "--dry-run"]) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err and str(PMD_SMOKE) in err
 
 
 def test_every_pmd_search_recipe_validates():

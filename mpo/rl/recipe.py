@@ -294,6 +294,7 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
     from mpo.errors import ConfigError, nearest
 
     from .ampo import AMPOConfig, env_problem
+    from .projections import as_potential
 
     a = r.ampo if r.ampo is not None else AMPOSpec()
     if a.seeds < 1:
@@ -318,6 +319,11 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
                 if k not in keys or k in ("env", "loss", "mirror_map", "eta", "eta_growth"):
                     raise fail(source, f"{where}.{k}", f"not an AMPOConfig setting (loss, mirror_map, eta and "
                                                        f"eta_growth are row keys).{nearest(k, keys)}")
+        if row.loss == "ampo":  # the map alone first, so that its errors name its key
+            try:
+                as_potential(row.mirror_map)
+            except ConfigError as e:
+                raise fail(source, f"ampo.rows.{i}.mirror_map", str(e)) from None
         for env in a.envs:
             try:
                 AMPOConfig(env=env, loss=row.loss, mirror_map=row.mirror_map, eta=row.eta, eta_growth=row.eta_growth,
@@ -394,13 +400,19 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
     from .projections import as_potential
 
     p = r.pmd if r.pmd is not None else PMDSearchSpec()
+    if not 0.0 < p.gamma < 1.0:  # before the families, which are drawn with it
+        raise fail(source, "pmd.gamma", f"expected a number in (0, 1), got {p.gamma}")
     for fam in ("train", "test"):
         g = getattr(p, fam)
         if len(g.shape) != 2:
             raise fail(source, f"pmd.{fam}.shape", f"expected [rows, cols], got {g.shape}")
         _positive(source, {f"pmd.{fam}.count": (g.count, 1), f"pmd.{fam}.shape.0": (g.shape[0], 1),
-                           f"pmd.{fam}.shape.1": (g.shape[1], 1), f"pmd.{fam}.n_objects": (g.n_objects, 0),
+                           f"pmd.{fam}.shape.1": (g.shape[1], 1),
                            f"pmd.{fam}.n_walls": (g.n_walls, 0), f"pmd.{fam}.first_seed": (g.first_seed, 0)})
+        if g.n_objects < 1:  # the reward is picking objects up: without one it is zero everywhere
+            raise fail(source, f"pmd.{fam}.n_objects", f"expected at least 1 object, got {g.n_objects}: a Grid-World's "
+                                                       f"only reward is for picking up objects, so with none every policy "
+                                                       f"is worth 0 and there is nothing to learn or compare")
         try:
             random_config(g.first_seed, shape=tuple(g.shape), n_objects=g.n_objects, n_walls=g.n_walls, gamma=p.gamma)
         except ConfigError as e:
@@ -414,8 +426,6 @@ def _check_pmd(r: RLRecipe, source: str) -> RLRecipe:
         if name not in OH_CONFIGS:
             raise fail(source, f"pmd.named.{i}", f"unknown configuration {name!r}; known: {', '.join(OH_CONFIGS)}."
                                                  f"{nearest(str(name), list(OH_CONFIGS))}")
-    if not 0.0 < p.gamma < 1.0:
-        raise fail(source, "pmd.gamma", f"expected a number in (0, 1), got {p.gamma}")
     _positive(source, {"pmd.iterations": (p.iterations, 1), "pmd.generations": (p.generations, 1)})
     if p.hidden is not None:
         _positive(source, {"pmd.hidden": (p.hidden, 0)})
