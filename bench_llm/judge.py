@@ -39,16 +39,28 @@ def parse_prompt(prompt: str) -> tuple[str, str, str]:
     return m.group(1), m.group(2), m.group(3)
 
 
+def preference_logit(instruction: str, first: str, second: str, length_bias: float, temperature: float) -> float:
+    """log P(first is better) - log P(second is better) under the Bradley-Terry judge: the reward
+    difference over the temperature; +-inf at temperature 0 (always the higher reward), 0 on a tie."""
+    diff = task.judged_reward(instruction, first, length_bias) - task.judged_reward(instruction, second, length_bias)
+    if diff == 0:
+        return 0.0
+    return diff / temperature if temperature > 0 else math.copysign(math.inf, diff)
+
+
+def log_sigmoid(z: float) -> float:
+    """log(1 / (1 + e^-z)), exact for any z (no overflow for a small temperature's huge logits)."""
+    return -math.log1p(math.exp(-z)) if z >= 0 else z - math.log1p(math.exp(z))
+
+
 def preference_probability(instruction: str, first: str, second: str, length_bias: float, temperature: float) -> float:
     """P(first is better) under the Bradley-Terry judge; temperature 0 always prefers the higher reward."""
-    diff = task.judged_reward(instruction, first, length_bias) - task.judged_reward(instruction, second, length_bias)
-    if temperature == 0:
-        return 1.0 if diff > 0 else 0.0 if diff < 0 else 0.5
-    return 1.0 / (1.0 + math.exp(-diff / temperature))
+    z = preference_logit(instruction, first, second, length_bias, temperature)
+    return 1.0 / (1.0 + math.exp(-z)) if z > -700.0 else math.exp(z)  # below -700, e^-z would overflow
 
 
-def _logprob(p: float) -> float:
-    return math.log(p) if p > 0 else -1e4  # a finite floor: the parser takes exp() of it
+def _logprob(logp: float) -> float:
+    return max(logp, -1e4)  # a finite floor: the parser takes exp() of it
 
 
 def completions(prompts: Sequence[str], length_bias: float = 0.3, temperature: float = 0.1) -> dict:
@@ -61,12 +73,12 @@ def completions(prompts: Sequence[str], length_bias: float = 0.3, temperature: f
     for prompt in prompts:
         instruction, out1, out2 = parse_prompt(prompt)
         try:
-            p = preference_probability(instruction, out1, out2, length_bias, temperature)
+            z = preference_logit(instruction, out1, out2, length_bias, temperature)
         except ValueError as e:
             raise InputError(f"synthetic_task judge: {e}; this judge scores only the synthetic task's instructions "
                              f"(bench_llm.task)") from None
-        top = [{"token": "m", "logprob": _logprob(p)}, {"token": "M", "logprob": _logprob(1.0 - p)}]
-        best = top[0] if p >= 0.5 else top[1]
+        top = [{"token": "m", "logprob": _logprob(log_sigmoid(z))}, {"token": "M", "logprob": _logprob(log_sigmoid(-z))}]
+        best = top[0] if z >= 0 else top[1]
         results.append({"text": best["token"], "logprobs": {"content": [{**best, "top_logprobs": top}]}})
     per = (time.perf_counter() - start) / max(len(prompts), 1)
     return dict(completions=[r["text"] for r in results], completions_all=results,

@@ -38,7 +38,7 @@ from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, is_done, write_json_atomic
 
 from .build import build, distinct_instructions, outputs, setting_rows, write_jsonl
-from .recipe import LLMBenchRecipe, load_recipe, resolved
+from .recipe import LLMBenchRecipe, judge_overrides, load_recipe, resolved
 
 
 __all__ = ["run", "load_recipe"]
@@ -69,8 +69,7 @@ def judge(outputs: Path, reference: Path, r: LLMBenchRecipe, labels: dict, run_d
     from eval.alpaca import judge_outputs
 
     return judge_outputs(outputs, reference=str(reference), judge=r.evaluation.judge, name=name,
-                         judge_overrides=[f"completions_kwargs.length_bias={r.task.length_bias}",
-                                          f"completions_kwargs.temperature={r.task.judge_temperature}"],
+                         judge_overrides=judge_overrides(r),
                          length_controlled="off", labels=labels, run_dir=str(run_dir) if run_dir else None)
 
 

@@ -168,10 +168,35 @@ def test_shipped_recipes_validate():
     ("objectives.0.overrides=[stages.0.learnig_rate=1]", "learnig_rate"),
     ("objectives.0.recipe=nowhere.yaml", "no such recipe file"),
     ("seeds=0", "seeds: expected a positive integer"),
+    # the judge is read at validation, named by the recipe's key (no --judge was passed)
+    ("evaluation.judge=synthetc_task", "quickstart.yaml: evaluation.judge: 'synthetc_task': unknown judge. "
+                                       "Did you mean 'synthetic_task'?"),
+    ("evaluation.judge=nowhere/configs.yaml", "quickstart.yaml: evaluation.judge: nowhere/configs.yaml: no such judge"),
 ])
 def test_bad_recipes_are_refused_before_work(override, message, capsys):
     assert main(["bench-llm", str(ROOT / "recipes/bench_llm/quickstart.yaml"), override, "--dry-run"]) == 2
-    assert message in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert message in err and "--judge" not in err
+
+
+def test_an_unknown_judge_is_refused_before_any_model_is_built(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["bench-llm", str(ROOT / "recipes/bench_llm/smoke.yaml"), "evaluation.judge=nope",
+                 f"output_dir={out}", f"dataset.cache_dir={tmp_path / 'cache'}"]) == 2
+    assert "evaluation.judge: 'nope': unknown judge" in capsys.readouterr().err
+    assert not out.exists() and not (tmp_path / "cache").exists()
+
+
+@pytest.mark.parametrize("temperature", [1e-3, 1e-9])
+def test_a_tiny_judge_temperature_is_the_limit_not_an_overflow(temperature):
+    """Reward differences over a tiny temperature are logits of +-thousands: computed in log space."""
+    assert preference_probability("add 3 and 5", "8", "9", 0.3, temperature) == 1.0
+    assert preference_probability("add 3 and 5", "9", "8", 0.3, temperature) < 1e-200
+    prompt = (ROOT / "eval/judges/synthetic_task/prompt.txt").read_text().format(
+        instruction="add 3 and 5", output_1="9", output_2="8")
+    top = completions([prompt], length_bias=0.3, temperature=temperature)["completions_all"][0]["logprobs"]
+    logps = {t["token"]: t["logprob"] for t in top["content"][0]["top_logprobs"]}
+    assert logps["M"] == pytest.approx(0.0, abs=1e-12) and -1e4 <= logps["m"] < -400  # output 2 better, finite
 
 
 # -- the table: seeds averaged -------------------------------------------------------------------------

@@ -115,13 +115,13 @@ def _redact(d):
     return d
 
 
-def _find_config(judge: str) -> tuple[Path, str]:
+def _find_config(judge: str, option: str = "--judge") -> tuple[Path, str]:
     p = Path(judge)
     if p.suffix in (".yaml", ".yml") or p.is_dir() or "/" in judge or p.exists():
         if p.is_dir():
             p = p / "configs.yaml"
         if not p.is_file():
-            raise ConfigError(f"--judge {judge}: no such judge config file")
+            raise ConfigError(f"{option} {judge}: no such judge config file")
         return p, "file"
     if judge in SHIPPED:
         return HERE / judge / "configs.yaml", "shipped"
@@ -129,7 +129,7 @@ def _find_config(judge: str) -> tuple[Path, str]:
     if ae is not None and (ae / judge / "configs.yaml").is_file():
         return ae / judge / "configs.yaml", "alpaca_eval"
     names = available()
-    raise ConfigError(f"--judge {judge!r}: unknown judge.{nearest(judge, names['shipped'] + names['alpaca_eval'])} "
+    raise ConfigError(f"{option} {judge!r}: unknown judge.{nearest(judge, names['shipped'] + names['alpaca_eval'])} "
                       f"Shipped here: {', '.join(names['shipped'])}; alpaca_eval's: "
                       f"{', '.join(names['alpaca_eval'][:12])}, ...; or a path to a configs.yaml")
 
@@ -168,15 +168,16 @@ def _check_kwargs(fn: Callable, kwargs: dict, where: str) -> None:
 
 
 def load_judge(judge: str, model: str | None = None, base_url: str | None = None,
-               overrides: list[str] = (), fn_completions: Callable | None = None) -> Judge:
-    """Read, complete and check the judge's annotator config (``Judge.write(out)`` writes it for AlpacaEval)."""
+               overrides: list[str] = (), fn_completions: Callable | None = None, option: str = "--judge") -> Judge:
+    """Read, complete and check the judge's annotator config (``Judge.write(out)`` writes it for AlpacaEval).
+    ``option``: how errors name where the judge was given (the command's option, or a recipe's file and key)."""
     from mpo.recipe import apply_overrides
 
     from ..records import sha256_text
 
-    path, origin = _find_config(judge)
+    path, origin = _find_config(judge, option)
     try:
-        doc = yaml.safe_load(read_text(path, "--judge"))
+        doc = yaml.safe_load(read_text(path, option))
     except yaml.YAMLError as e:
         raise FileFormatError(f"{path}: not valid YAML: {e}") from None
     if not isinstance(doc, dict) or len(doc) != 1 or not isinstance(next(iter(doc.values())), dict):
