@@ -1,20 +1,48 @@
-"""``mpo bench-llm RECIPE [key.sub=value ...] [--dry-run]``: the LLM bench (``kind: llm_bench`` recipes,
-docs/bench_llm.md). Light at import time; torch, transformers and alpaca_eval load inside the command."""
+"""``mpo bench-llm RECIPE [key.sub=value ...] [--dry-run]``: the LLM benches (docs/bench_llm.md):
+``kind: llm_bench`` (the synthetic task on a scratch model) and ``kind: ifeval_bench`` (a real
+instruct model on verifiable instructions). Light at import time; torch, transformers and
+alpaca_eval load inside the command."""
 
 from __future__ import annotations
 
 from mpo.cli_args import add_recipe_arguments, recipe_command
 
-cmd_bench_llm = recipe_command("bench_llm.recipe:load_recipe", "bench_llm.recipe:resolved", "bench_llm.run:run",
-                               "table.md, true_reward.png, cells/")
+KINDS = ("llm_bench", "ifeval_bench")
+
+
+def load_recipe(path, overrides=()):
+    from mpo.recipe import load
+
+    return load(path, list(overrides), kind=KINDS)
+
+
+def resolved(recipe, source=None):
+    if recipe.kind == "ifeval_bench":
+        from .ifeval_recipe import resolved as resolve
+    else:
+        from .recipe import resolved as resolve
+    return resolve(recipe, source)
+
+
+def run(recipe, source=None):
+    if recipe.kind == "ifeval_bench":
+        from .ifeval_run import run as run_bench
+    else:
+        from .run import run as run_bench
+    return run_bench(recipe, source=source)
+
+
+cmd_bench_llm = recipe_command("bench_llm.cli:load_recipe", "bench_llm.cli:resolved", "bench_llm.cli:run",
+                               "table.md, cells/; ifeval_bench also ifeval.md")
 
 
 def register(sub) -> None:
-    s = sub.add_parser("bench-llm", help="the LLM bench: a synthetic task with a computable judge, trained and "
-                                         "judged end to end on a CPU",
-                       description="mpo bench-llm RECIPE builds a small model and two generators of a synthetic "
-                                   "instruction task (cached), preference datasets of known quality, trains every "
-                                   "objective of the recipe on every setting and seed with mpo train, generates, "
-                                   "judges with AlpacaEval and tabulates (docs/bench_llm.md).")
-    add_recipe_arguments(s, "an LLM bench (kind: llm_bench)", "seeds=1, dataset.rows=128")
+    s = sub.add_parser("bench-llm", help="the LLM benches: a synthetic task on a scratch model, or a real instruct "
+                                         "model on verifiable instructions, trained and judged end to end on a CPU",
+                       description="mpo bench-llm RECIPE trains every objective of the recipe on every setting and "
+                                   "seed with mpo train, generates, judges with AlpacaEval and tabulates "
+                                   "(docs/bench_llm.md). kind: llm_bench builds a small model and two generators of "
+                                   "a synthetic task; kind: ifeval_bench aligns a real model (SmolLM2-135M-Instruct, "
+                                   "shipped by a PyPI package) on its own samples scored by IFEval's checkers.")
+    add_recipe_arguments(s, "an LLM bench (kind: llm_bench or ifeval_bench)", "seeds=1, prompts.train=64")
     s.set_defaults(fn=cmd_bench_llm)

@@ -169,7 +169,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMBenchRecipe:
     gen = load_llm(r.generators.recipe, r.generators.overrides)
     if gen.peft is not None or [s.kind for s in gen.stages] != ["sft"]:
         raise fail(source, "generators.recipe", "a generator is trained from scratch: one sft stage and peft: null")
-    _check_judge(r, source)
+    check_judge(r.evaluation.judge, judge_overrides(r), source)
     labels = []
     for i, row in enumerate(r.objectives):
         row.recipe = _recipe_path(row.recipe, source, f"objectives.{i}.recipe")
@@ -188,15 +188,15 @@ def judge_overrides(r: LLMBenchRecipe) -> list[str]:
             f"completions_kwargs.temperature={r.task.judge_temperature}"]
 
 
-def _check_judge(r: LLMBenchRecipe, source: str) -> None:
-    """``evaluation.judge`` found and its config read now (with the task's settings), not after the
+def check_judge(judge: str, overrides: list[str], source: str) -> None:
+    """``evaluation.judge`` found and its config read now (with the bench's settings), not after the
     models and reference outputs are built; errors name the recipe's key, not a command-line option."""
     from eval.judges import load_judge
     from mpo.errors import MPOError
 
     where = f"{source}: evaluation.judge:"
     try:
-        load_judge(r.evaluation.judge, overrides=judge_overrides(r), option=where)
+        load_judge(judge, overrides=overrides, option=where)
     except MPOError as e:
         if str(e).startswith(where):
             raise ConfigError(str(e)) from None

@@ -298,8 +298,8 @@ def judge_outputs(model_outputs, reference: str = official.OFFICIAL, judge: str 
     failed_list = [str(s) for s in df.loc[failed, "instruction"].tolist()]
     truth = {}
     if jd.fn_true_reward is not None:  # a judge whose truth is computable scores both sides without its biases
-        truth = {"true_reward": json_safe(jd.fn_true_reward(model)),
-                 "reference_true_reward": json_safe(jd.fn_true_reward(ref))}
+        truth = {"true_reward": json_safe(jd.true_reward(model)),
+                 "reference_true_reward": json_safe(jd.true_reward(ref))}
     summary = run_info(
         command="eval alpaca", complete=n_failed == 0 or allow_failed, generator=generator,
         **{k: json_safe(row.get(k)) for k in METRIC_KEYS},

@@ -34,6 +34,7 @@ from mpo.errors import ConfigError, FileFormatError, InputError
 from mpo.provenance import run_info
 from mpo.run_folder import write_json_atomic
 
+from llm import shipped
 from llm.checks import check_adapter_folder, check_model_source, check_tokenizer_source
 from mpo.inputs import check_range
 
@@ -203,7 +204,7 @@ def load_tokenizer(spec: ModelSpec):
     src = spec.tokenizer or spec.name_or_path
     check_tokenizer_source(src, "--tokenizer" if spec.tokenizer and not spec.run_dir else "the tokenizer")
     try:
-        tok = AutoTokenizer.from_pretrained(src, revision=spec.tokenizer_revision,
+        tok = AutoTokenizer.from_pretrained(shipped.resolve(src), revision=spec.tokenizer_revision,
                                             trust_remote_code=spec.trust_remote_code)
     except (OSError, ValueError, KeyError) as e:
         if "custom code" in str(e) or "trust_remote_code" in str(e):
@@ -232,7 +233,7 @@ def load_model(spec: ModelSpec, device: str, merge_adapter: bool = True):
     if spec.adapter:
         check_adapter_folder(spec.adapter, "--adapter" if not spec.run_dir else f"{spec.run_dir}: adapter")
     try:
-        model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, revision=spec.revision,
+        model = AutoModelForCausalLM.from_pretrained(shipped.resolve(spec.name_or_path), revision=spec.revision,
                                                      trust_remote_code=spec.trust_remote_code,
                                                      dtype=torch_dtype(spec.dtype))
     except (OSError, ValueError, KeyError) as e:
@@ -249,7 +250,7 @@ def load_model(spec: ModelSpec, device: str, merge_adapter: bool = True):
         if not cfg_path.is_file():
             raise FileFormatError(f"{adapter}: no adapter_config.json; pass a folder written by PEFT's save_pretrained")
         base = json.loads(cfg_path.read_text()).get("base_model_name_or_path")
-        if base and base != spec.name_or_path:
+        if base and base not in (spec.name_or_path, shipped.resolve(spec.name_or_path)):
             log.warning("%s was trained on %r; loading it on %r", cfg_path, base, spec.name_or_path)
         model = PeftModel.from_pretrained(model, str(adapter), is_trainable=False)
         if merge_adapter:
@@ -295,6 +296,7 @@ def generation_config(settings: GenerationSettings, tokenizer, model=None):
 def _spec_record(spec: ModelSpec) -> dict:
     rec = dataclasses.asdict(spec)
     rec["chat_template"] = None  # recorded as text + hash separately
+    rec["shipped"] = shipped.provenance(spec.name_or_path)  # a packaged model: its file's SHA-256 (llm.shipped)
     if spec.adapter:
         w = Path(spec.adapter) / "adapter_model.safetensors"
         rec["adapter_sha256"] = sha256_file(w) if w.is_file() else None

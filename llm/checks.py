@@ -48,6 +48,14 @@ def check_model_source(name_or_path: str, what: str, trust_remote_code: bool = F
     """A local model folder exists, has config.json, needs no remote code (unless allowed), is safetensors."""
     if not isinstance(name_or_path, str) or not name_or_path.strip():
         raise ConfigError(f"{what}: expected a Hub model id or a local folder, got {name_or_path!r}")
+    from .shipped import is_shipped, weights_file
+
+    if is_shipped(name_or_path) and not Path(name_or_path).exists():  # a model a package ships (llm.shipped)
+        try:
+            weights_file(name_or_path)
+        except InputError as e:
+            raise InputError(f"{what}: {e}") from None
+        return
     p = Path(name_or_path).expanduser()
     if not p.exists():
         if looks_like_path(name_or_path):

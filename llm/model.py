@@ -10,6 +10,7 @@ from mpo.errors import ConfigError, InputError
 
 from mpo.inputs import read_text
 
+from . import shipped
 from .recipe import CHAT_TEMPLATES, LLMRecipe, ModelSpec, PeftSpec, TokenizerSpec
 
 log = logging.getLogger("llm")
@@ -42,7 +43,7 @@ def load_tokenizer(spec: TokenizerSpec, model: ModelSpec):
 
     name = spec.name_or_path or model.name_or_path
     try:
-        tok = AutoTokenizer.from_pretrained(name, revision=spec.revision if spec.name_or_path else model.revision,
+        tok = AutoTokenizer.from_pretrained(shipped.resolve(name), revision=spec.revision if spec.name_or_path else model.revision,
                                             trust_remote_code=model.trust_remote_code)
     except (OSError, ValueError, KeyError) as e:
         raise _load_error(e, "tokenizer.name_or_path" if spec.name_or_path else "model.name_or_path", name,
@@ -96,7 +97,7 @@ def load_model(spec: ModelSpec):
         if torch.cuda.is_available():  # 4-bit weights are placed as they load: on this process's GPU
             kwargs["device_map"] = {"": PartialState().local_process_index}
     try:
-        model = AutoModelForCausalLM.from_pretrained(spec.name_or_path, **kwargs)
+        model = AutoModelForCausalLM.from_pretrained(shipped.resolve(spec.name_or_path), **kwargs)
     except (OSError, ValueError, KeyError) as e:
         raise _load_error(e, "model.name_or_path", spec.name_or_path, "model.trust_remote_code") from None
     if q is not None:
@@ -119,7 +120,8 @@ def model_record(r: LLMRecipe, tokenizer_template: str | None) -> dict:
     return {
         "model": {"name_or_path": r.model.name_or_path, "revision": r.model.revision,
                   "trust_remote_code": r.model.trust_remote_code, "dtype": r.model.dtype,
-                  "load_in_4bit": r.model.load_in_4bit},
+                  "load_in_4bit": r.model.load_in_4bit,
+                  "shipped": shipped.provenance(r.model.name_or_path)},  # package, file and its SHA-256
         "tokenizer": {"name_or_path": r.tokenizer.name_or_path or r.model.name_or_path,
                       "chat_template": tokenizer_template},
     }

@@ -34,6 +34,7 @@ from mpo.recipe import dump_yaml
 from mpo.run_folder import (RunFolder, is_done, mark_done, mark_failed, read_done, write_json_atomic,
                             write_text_atomic)
 
+from . import shipped
 from .checks import check_adapter_folder, check_model_source, check_tokenizer_source
 from .recipe import CHAT_TEMPLATES, LLMRecipe, load_recipe, resolved
 
@@ -392,7 +393,7 @@ def load_trained(run_dir, device: str | None = None):
     if (run_dir / "adapter").is_dir():
         from peft import PeftModel
 
-        base = AutoModelForCausalLM.from_pretrained(m["name_or_path"], revision=m["revision"],
+        base = AutoModelForCausalLM.from_pretrained(shipped.resolve(m["name_or_path"]), revision=m["revision"],
                                                     trust_remote_code=m["trust_remote_code"], dtype=dtype)
         model = PeftModel.from_pretrained(base, str(run_dir / "adapter"))
     else:

@@ -354,17 +354,20 @@ def dump_yaml(obj) -> str:
 # -- the one path ---------------------------------------------------------------------------------------
 
 
-def load(path, overrides: list[str] = (), kind: str | None = None):
+def load(path, overrides: list[str] = (), kind: str | tuple[str, ...] | None = None):
     """Read, merge ``base:`` files, apply overrides, validate: what every command does with a recipe.
-    Returns whatever the kind's builder returns; ``kind`` (if given) is the kind the command takes."""
+    Returns whatever the kind's builder returns; ``kind`` (if given) is the kind (or the kinds) the
+    command takes."""
     path = Path(path)
     data = resolve_bases(read_yaml(path), str(path))
     data = apply_overrides(data, list(overrides), source=f"{path} (overrides)")
     found, known = data.get("kind"), kinds()
     if found is None:
         raise fail(str(path), "kind", f"required key is missing (one of {', '.join(known)})")
-    if kind is not None and found != kind:
-        raise fail(str(path), "kind", f"this command takes a {kind!r} recipe, the file is {found!r}")
+    takes = (kind,) if isinstance(kind, str) else kind
+    if takes is not None and found not in takes:
+        raise fail(str(path), "kind", f"this command takes a {' or '.join(repr(k) for k in takes)} recipe, the file "
+                                      f"is {found!r}")
     if found not in known:
         raise fail(str(path), "kind", f"expected one of {', '.join(known)}, got {found!r}.{nearest(str(found), known)}")
     module, func = known[found].split(":")

@@ -16,7 +16,8 @@ Three extensions over AlpacaEval's format, resolved here before AlpacaEval sees 
   decoders by name); it is imported and handed to ``alpaca_eval.evaluate(fn_completions=...)``.
 - ``fn_true_reward: "package.module:function"`` (a judge whose truth is computable, such as
   ``synthetic_task``) scores a list of ``{instruction, output}`` rows and returns ``{mean,
-  standard_error, n, ...}``; ``mpo eval alpaca`` stores it in the summary as ``true_reward``.
+  standard_error, n, ...}``; ``mpo eval alpaca`` stores it in the summary as ``true_reward``. It also
+  receives those ``completions_kwargs`` whose names it takes as keyword arguments.
 - ``prompt_template`` must name a file that exists: relative paths are looked up beside the config,
   in ``eval/judges/`` and in alpaca_eval's ``evaluators_configs/``. (AlpacaEval itself silently uses a
   path it cannot find as the prompt text.)
@@ -84,6 +85,13 @@ class Judge:
     prompt_name: str = "prompt.txt"
     fn_true_reward: Callable | None = None   # scores outputs without the judge (fn_true_reward key)
     fn_true_reward_name: str | None = None
+
+    def true_reward(self, rows) -> dict:
+        """``fn_true_reward(rows, **kwargs)``, with those of the judge's ``completions_kwargs`` that the
+        function takes (a judge that needs data, such as the IFEval judge's prompts file, names it once)."""
+        params = inspect.signature(self.fn_true_reward).parameters
+        kwargs = {k: v for k, v in (self.config.get("completions_kwargs") or {}).items() if k in params}
+        return self.fn_true_reward(rows, **kwargs)
 
     def write(self, out_dir) -> Path:
         """Write the config (prompt copied beside it) to ``out_dir/judge/<name>/`` for AlpacaEval to load."""

@@ -1,0 +1,228 @@
+"""``mpo bench-llm RECIPE`` for ``kind: ifeval_bench``: a real model aligned on verifiable instructions,
+the whole chain top to bottom.
+
+    build (cached: prompts, the start model's samples, their checker scores) -> settings' pairs
+    -> the start model's greedy outputs on the held-out prompts (the reference) and its accuracies
+    -> for each (objective, setting, seed): mpo train -> mpo eval generate -> mpo eval alpaca (ifeval judge)
+    -> mpo eval report (win rate against the start model, prompt-level strict accuracy beside it)
+       and the IFEval table: the four accuracies of every row, and each row's gain over the start model
+
+Each cell is an ordinary ``mpo train`` run folder with the ``eval/`` folder ``eval.generate`` and
+``eval.alpaca`` write, plus ``ifeval.json`` (the four accuracies and every held-out prompt's verdicts).
+
+Run folder (``output_dir``)::
+
+    resolved_recipe.yaml, run.json        the recipe as run; versions, seed, cache folder
+    prompts.json                          the held-out prompt records (what the judge checks)
+    data/<setting>/train.jsonl            each setting's preference rows (+ data.json: what was dropped)
+    reference/                            the start model's greedy outputs and ifeval.json
+    cells/<row>/<setting>/seed-<k>/       one mpo train run folder per cell, with eval/ and ifeval.json
+    table.md, table.csv, runs.csv, report.json   mpo eval report over the cells
+    ifeval.md, ifeval.json                IFEval's four accuracies per row and setting, gains over the start
+    timings.json                          wall time of each stage; DONE when everything finished
+
+A killed run resumes where it stopped: finished cells are skipped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from pathlib import Path
+
+from mpo.provenance import run_info
+from mpo.recipe import dump_yaml
+from mpo.run_folder import RunFolder, is_done, write_json_atomic, write_text_atomic
+
+from .build import outputs, write_jsonl
+from .ifeval_build import build, model_identity, setting_rows
+from .ifeval_recipe import IFEvalBenchRecipe, resolved
+from .run import _quiet_libraries, _slug, train_cell
+
+ACCURACIES = ("prompt_level_strict", "instruction_level_strict", "prompt_level_loose", "instruction_level_loose")
+
+
+def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
+    from tqdm.auto import tqdm
+
+    from eval.generate import GenerationSettings
+    from eval.report import write_report
+
+    r = resolved(recipe, source)
+    folder = RunFolder(r.output_dir)
+    if not folder.start(dump_yaml(r), command="bench-llm", name=r.name, seed=r.seed):
+        return folder.path
+    _quiet_libraries()
+    timings: dict = {}
+
+    t0 = time.perf_counter()
+    built = build(r)
+    timings["build"] = time.perf_counter() - t0
+    timings["built"] = json.loads((built.folder / "manifest.json").read_text()).get("seconds")
+    folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="running",
+                                           cache=str(built.folder), model=model_identity(r.model)))
+    held = built.prompts["held_out"]
+    prompts_file = folder.write_json("prompts.json", held)
+
+    data_paths = {}
+    for s in r.settings:
+        rows, counts = setting_rows(built, s, r.prompt_seed)
+        if len(rows) < 2:
+            from mpo.errors import InputError
+
+            raise InputError(f"{source or r.name}: settings.{s.name}: only {len(rows)} preference pairs ({counts}); "
+                             f"raise prompts.train or sampling.samples")
+        data_paths[s.name] = write_jsonl(folder.path / "data" / s.name / "train.jsonl", rows)
+        write_json_atomic(folder.path / "data" / s.name / "data.json", {"setting": s.name, "kind": s.kind,
+                                                                        "flip": s.flip, **counts})
+
+    greedy = GenerationSettings(max_new_tokens=r.evaluation.max_new_tokens, batch_size=r.evaluation.batch_size)
+    instructions = [x["prompt"] for x in held]
+    t0 = time.perf_counter()
+    reference = outputs(Path(r.model), instructions, folder.path / "reference", greedy, "start")
+    start = score_outputs(reference, held)
+    write_json_atomic(folder.path / "reference" / "ifeval.json", start)
+    timings["reference_outputs"] = time.perf_counter() - t0
+
+    cells = [(row, s, k) for row in r.objectives for s in r.settings for k in range(r.seeds)]
+    cell_dirs, per_cell, failed, scored = [], [], [], {}
+    bar = tqdm(cells, desc="bench-llm cells", unit="cell", dynamic_ncols=True)
+    for row, s, k in bar:
+        bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
+        cell = folder.path / "cells" / _slug(row.label) / s.name / f"seed-{k}"
+        t, failure = run_cell(r, row, s, k, cell, data_paths[s.name], held, greedy, reference, prompts_file)
+        if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
+            failed.append({"cell": str(cell.relative_to(folder.path)), "objective": row.label, "setting": s.name,
+                           "seed": k, **failure})
+            continue
+        per_cell.append({"cell": str(cell.relative_to(folder.path)), **t})
+        cell_dirs.append(str(cell))
+        scored.setdefault((row.label, s.name), []).append(json.loads((cell / "ifeval.json").read_text()))
+    bar.close()
+    timings["cells"] = per_cell
+    for stage in ("train", "generate", "judge"):
+        timings[f"{stage}_total"] = sum(c.get(stage, 0.0) for c in per_cell)
+    if not cell_dirs:
+        from mpo.errors import NonFiniteError
+
+        raise NonFiniteError(f"every cell of {folder.path} diverged (first: {failed[0]['reason']})")
+
+    write_report(cell_dirs, folder.path, title=f"Verifiable-instruction bench {r.name}: win rate against the start "
+                                               f"model ({r.evaluation.judge} judge) and prompt-level strict accuracy")
+    table = ifeval_table(r, start, scored)
+    folder.write_json("ifeval.json", table)
+    text = ifeval_markdown(r, table)
+    if failed:
+        text += "\nDiverged runs (not in the table):\n" + "\n".join(
+            f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
+    folder.write_text("ifeval.md", text)
+    folder.write_json("timings.json", timings)
+    folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="done",
+                                           cache=str(built.folder), model=model_identity(r.model), failed_cells=failed,
+                                           timings={k: v for k, v in timings.items() if k != "cells"}))
+    folder.finish(cells=len(cells))
+    return folder.path
+
+
+def score_outputs(outputs_file: Path, held: list[dict]) -> dict:
+    """IFEval's four accuracies of an outputs file on the held-out prompts, with every prompt's verdicts."""
+    from .ifeval_checkers import accuracies, score
+
+    by = {o["instruction"]: o["output"] for o in json.loads(Path(outputs_file).read_text())}
+    results = [score(x, by[x["prompt"]]) for x in held]
+    return {"accuracies": accuracies(results), "prompt_strict": [all(v["strict"]) for v in results],
+            "held_out_pair": [x["held_out_pair"] for x in held], "results": results}
+
+
+def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path, held: list[dict], greedy,
+             reference: Path, prompts_file: Path) -> tuple[dict, dict | None]:
+    """One cell: ``mpo train``, generation, judging and checking; (seconds per stage, failure or None)."""
+    from eval.alpaca import judge_outputs
+
+    timing_file = cell / "timing.json"
+    if timing_file.is_file() and is_done(cell) and (cell / "ifeval.json").is_file():
+        return json.loads(timing_file.read_text()), None
+    name = f"{_slug(row.label)}-{setting.name}-seed-{k}"
+    t0 = time.perf_counter()
+    failure = train_cell(row, cell, Path(r.model), data, name, r.seed + k)
+    t = {"train": time.perf_counter() - t0}
+    if failure is not None:
+        return t, failure
+    t0 = time.perf_counter()
+    out = outputs(cell, [x["prompt"] for x in held], cell / "eval", greedy, name)
+    t["generate"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    judge_outputs(out, reference=str(reference), judge=r.evaluation.judge, name=name,
+                  judge_overrides=[f"completions_kwargs.prompts_file={prompts_file}"], length_controlled="off",
+                  labels={"objective": row.label, "model": r.model, "dataset": setting.name}, run_dir=str(cell))
+    doc = score_outputs(out, held)
+    write_json_atomic(cell / "ifeval.json", doc)
+    t["judge"] = time.perf_counter() - t0
+    write_json_atomic(timing_file, t)
+    return t, None
+
+
+def _mean_se(xs: list[float]) -> tuple[float, float | None]:
+    m = sum(xs) / len(xs)
+    if len(xs) < 2:
+        return m, None
+    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1) / len(xs))
+
+
+def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
+    """Per row and setting: each accuracy's mean over seeds (± SE over seeds; with one seed, the SE over
+    prompts), and the gain in prompt-level strict accuracy over the start model, paired by prompt (each
+    prompt's verdict averaged over seeds, minus the start model's; mean ± SE over prompts)."""
+    s0 = [float(x) for x in start["prompt_strict"]]
+    cells = {}
+    for (label, setting), docs in scored.items():
+        cell = {"seeds": len(docs)}
+        for acc in ACCURACIES:
+            vals = [d["accuracies"][acc]["accuracy"] for d in docs]
+            m, se = _mean_se(vals)
+            cell[acc] = {"mean": m, "se": se if se is not None else docs[0]["accuracies"][acc]["standard_error"],
+                         "se_over": "seeds" if se is not None else "prompts"}
+        per_prompt = [sum(float(d["prompt_strict"][i]) for d in docs) / len(docs) for i in range(len(s0))]
+        diff = [100 * (a - b) for a, b in zip(per_prompt, s0)]
+        m, se = _mean_se(diff)
+        unseen = [d for d, u in zip(diff, start["held_out_pair"]) if u]
+        cell["gain"] = {"mean": m, "se": se, "n": len(diff),
+                        "held_out_pairs": _mean_se(unseen)[0] if unseen else None, "n_held_out_pairs": len(unseen)}
+        cells.setdefault(label, {})[setting] = cell
+    return {"start": start["accuracies"], "rows": [row.label for row in r.objectives],
+            "settings": [s.name for s in r.settings], "cells": cells, "model": r.model,
+            "held_out_prompts": len(s0)}
+
+
+def _pm(m, se) -> str:
+    return f"{m:.1f}" if se is None else f"{m:.1f} ± {se:.1f}"
+
+
+def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
+    head = ["objective"] + [f"{s}: {a}" for s in t["settings"] for a in ("prompt strict", "gain", "inst strict",
+                                                                           "prompt loose", "inst loose")]
+    lines = [f"# {r.name}: IFEval accuracies (%) on {t['held_out_prompts']} held-out prompts, {r.model}", "",
+             "| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
+    st = t["start"]
+    lines.append("| *start model* | " + " | ".join(
+        f"{_pm(st['prompt_level_strict']['accuracy'], st['prompt_level_strict']['standard_error'])} | - | "
+        f"{st['instruction_level_strict']['accuracy']:.1f} | {st['prompt_level_loose']['accuracy']:.1f} | "
+        f"{st['instruction_level_loose']['accuracy']:.1f}" for _ in t["settings"]) + " |")
+    for label in t["rows"]:
+        parts = []
+        for s in t["settings"]:
+            c = t["cells"].get(label, {}).get(s)
+            if c is None:
+                parts.append("- | - | - | - | -")
+                continue
+            g = c["gain"]
+            parts.append(f"{_pm(c['prompt_level_strict']['mean'], c['prompt_level_strict']['se'])} | "
+                         f"{g['mean']:+.1f} ± {g['se'] or 0:.1f} | {c['instruction_level_strict']['mean']:.1f} | "
+                         f"{c['prompt_level_loose']['mean']:.1f} | {c['instruction_level_loose']['mean']:.1f}")
+        lines.append(f"| {label} | " + " | ".join(parts) + " |")
+    lines += ["", "Prompt strict: prompt-level strict accuracy, mean over seeds ± SE over seeds (one seed: over "
+                  "prompts). Gain: its difference from the start model, paired by prompt (each prompt's verdict "
+                  "averaged over seeds), mean ± SE over prompts. Inst: instruction level; loose: lm-eval's loose "
+                  "rules. Checkers: lm-eval's IFEval instructions."]
+    return "\n".join(lines) + "\n"
