@@ -31,7 +31,7 @@ stages:
   - {name: po, kind: po, epochs: 2, learning_rate: 2.0e-4}
 training:
   per_device_train_batch_size: 4
-  gradient_accumulation_steps: 2
+  gradient_accumulation_steps: 1
   max_length: 256
   gradient_checkpointing: false
   precision: fp32

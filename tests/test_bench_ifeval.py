@@ -1,0 +1,221 @@
+"""The verifiable-instruction bench: prompts generated here, lm-eval's IFEval checkers offline, the
+judge, on-policy pairs, recipes, and the whole chain on the real model (SmolLM2-135M-Instruct)."""
+
+import json
+import math
+import socket
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("lm_eval")
+
+from bench_llm import ifeval_checkers as C  # noqa: E402
+from bench_llm.ifeval_build import Built, setting_rows  # noqa: E402
+from bench_llm.ifeval_judge import completions, rank, true_reward  # noqa: E402
+from bench_llm.ifeval_recipe import IFSettingSpec  # noqa: E402
+from bench_llm.ifeval_task import CONSTRAINTS, make_split  # noqa: E402
+from mpo.cli import main  # noqa: E402
+from mpo.errors import ConfigError, InputError  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(autouse=True)
+def own_cache(tmp_path_factory, monkeypatch):
+    """The Punkt data (and any model) in a cache of the test session's own."""
+    monkeypatch.setenv("MPO_CACHE", str(tmp_path_factory.getbasetemp() / "mpo_cache"))
+
+
+# -- prompts ------------------------------------------------------------------------------------------------
+
+
+def test_split_is_disjoint_reproducible_and_holds_out_combinations():
+    s = make_split(200, 120, seed=3)
+    assert s == make_split(200, 120, seed=3) and s != make_split(200, 120, seed=4)
+    train, held = s["train"], s["held_out"]
+    assert len(train) == 200 and len(held) == 120
+    assert not {r["request"] for r in train} & {r["request"] for r in held}  # other requests
+    train_pairs = {tuple(r["instruction_id_list"]) for r in train if len(r["instruction_id_list"]) == 2}
+    unseen = [r for r in held if r["held_out_pair"]]
+    assert unseen and all(tuple(r["instruction_id_list"]) not in train_pairs for r in unseen)
+    assert not any(r["held_out_pair"] for r in train)
+    prompts = [r["prompt"] for r in train + held]
+    assert len(set(prompts)) == len(prompts)
+    for r in train + held:  # each constraint is worded by its own checker, inside the prompt
+        assert r["prompt"].startswith(r["request"])
+        for i, k in zip(r["instruction_id_list"], r["kwargs"]):
+            assert C.describe(i, k) in r["prompt"]
+
+
+# -- the checkers, offline --------------------------------------------------------------------------------
+
+
+def test_every_constraint_is_checked_offline(monkeypatch):
+    def no_network(*a, **k):
+        raise OSError("no network in this test")
+
+    monkeypatch.setattr(socket, "create_connection", no_network)
+    C.ensure_punkt_tab()
+    checkers, _ = C.registry()
+    assert set(CONSTRAINTS) <= set(checkers)
+    s = make_split(60, 40, seed=0)
+    seen = set()
+    for r in s["train"] + s["held_out"]:
+        v = C.score(r, "A short answer. It has two sentences.")
+        assert len(v["strict"]) == len(r["instruction_id_list"]) and all(isinstance(x, bool) for x in v["strict"])
+        seen.update(r["instruction_id_list"])
+    assert len(seen) >= 15
+
+
+@pytest.mark.parametrize("ids, kwargs, response, strict", [
+    (["change_case:english_lowercase"], [{}], "all lower case here.", [True]),
+    (["change_case:english_lowercase"], [{}], "Not lower.", [False]),
+    (["length_constraints:number_sentences"], [{"num_sentences": 3, "relation": "less than"}],
+     "Dr. Smith came home. He slept.", [True]),  # Punkt: "Dr." ends no sentence
+    (["length_constraints:number_sentences"], [{"num_sentences": 3, "relation": "less than"}],
+     "One. Two. Three. Four.", [False]),
+    (["change_case:capital_word_frequency", "punctuation:no_comma"],
+     [{"capital_frequency": 2, "capital_relation": "at least"}, {}], "THE TWO words, here", [True, False]),
+    (["startend:quotation"], [{}], '"wrapped"', [True]),
+])
+def test_checkers_by_hand(ids, kwargs, response, strict):
+    assert C.score({"prompt": "p", "instruction_id_list": ids, "kwargs": kwargs}, response)["strict"] == strict
+
+
+def test_loose_accepts_what_strict_refuses_and_accuracies_by_hand():
+    rec = {"prompt": "p", "instruction_id_list": ["change_case:english_lowercase", "startend:quotation"],
+           "kwargs": [{}, {}]}
+    v = C.score(rec, 'Sure! Here it is:\n"all lower"')
+    assert v["strict"] == [False, False] and v["loose"] == [True, True]  # without the first line
+    acc = C.accuracies([{"strict": [True, False], "loose": [True, True]}, {"strict": [True], "loose": [True]}])
+    assert acc["prompt_level_strict"]["accuracy"] == 50.0 and acc["prompt_level_loose"]["accuracy"] == 100.0
+    assert acc["instruction_level_strict"]["accuracy"] == pytest.approx(200 / 3)
+    assert acc["prompt_level_strict"]["standard_error"] == pytest.approx(100 * math.sqrt(0.25 / 1))
+
+
+# -- the judge -----------------------------------------------------------------------------------------------
+
+
+def _prompts_file(tmp_path, recs):
+    p = tmp_path / "prompts.json"
+    p.write_text(json.dumps(recs))
+    return str(p)
+
+
+def test_the_judge_prefers_the_output_that_follows_more_and_draws_on_ties(tmp_path):
+    from alpaca_eval.completion_parsers import logprob_parser
+
+    rec = {"prompt": "Say hi. Your entire response should be in English, and in all lowercase letters. No capital "
+                     "letters are allowed.", "instruction_id_list": ["change_case:english_lowercase"], "kwargs": [{}]}
+    pf = _prompts_file(tmp_path, [rec])
+    template = (ROOT / "eval/judges/ifeval/prompt.txt").read_text()
+    prefs = []
+    for a, b in (("hi there", "Hi there"), ("Hi there", "hi there"), ("hi", "hello")):
+        out = completions([template.format(instruction=rec["prompt"], output_1=a, output_2=b)], prompts_file=pf)
+        prefs.append(logprob_parser(out["completions_all"][0], numerator_token="m", denominator_tokens=["m", "M"],
+                                    is_binarize=False)[0])
+    assert prefs == [pytest.approx(1.0), pytest.approx(2.0), pytest.approx(1.5)]  # 2: output 2 better
+    english = "hello there, this is a short reply written in plain english"  # the checker also asks langdetect
+    t = true_reward([{"instruction": rec["prompt"], "output": english},
+                     {"instruction": rec["prompt"], "output": english.title()}], prompts_file=pf)
+    assert t["mean"] == 0.5 and t["ifeval"]["prompt_level_strict"]["n"] == 2
+    with pytest.raises(InputError, match="not in the prompts file"):
+        true_reward([{"instruction": "another prompt", "output": "x"}], prompts_file=pf)
+    with pytest.raises(ConfigError, match="prompts_file is not set"):
+        true_reward([], prompts_file=None)
+
+
+def test_rank_orders_all_then_share_strict_then_loose():
+    assert rank({"strict": [True, True], "loose": [True, True]}) > rank({"strict": [True, False], "loose": [True, True]})
+    assert rank({"strict": [True, False], "loose": [True, True]}) > rank({"strict": [True, False], "loose": [True, False]})
+    assert rank({"strict": [False, False], "loose": [True, False]}) > rank({"strict": [False, False], "loose": [False, False]})
+
+
+# -- pairs ---------------------------------------------------------------------------------------------------
+
+
+def _built(samples, verdicts):
+    recs = [{"prompt": f"p{i}", "key": i} for i in range(len(samples))]
+    scores = [[{"strict": [v], "loose": [v]} for v in vs] for vs in verdicts]
+    return Built(Path("."), {"train": recs, "held_out": []}, samples, scores)
+
+
+def test_pairs_best_against_worst_ties_dropped_noise_and_length_bias():
+    b = _built([["good", "bad", "bad2"], ["x", "y", "zz"], ["same", "same", "worse"]],
+               [[True, False, False], [False, False, False], [True, True, False]])
+    rows, counts = setting_rows(b, IFSettingSpec("base"), seed=0)
+    assert counts["tied"] == 1 and counts["rows"] == 2 and len(rows) == 2
+    assert rows[0]["chosen"][0]["content"] == "good" and rows[0]["rejected"][0]["content"] in ("bad", "bad2")
+    assert rows[1]["chosen"][0]["content"] == "same" and rows[1]["rejected"][0]["content"] == "worse"
+    rows, counts = setting_rows(b, IFSettingSpec("length", "length"), seed=0)
+    assert counts["rows"] == 3 and counts["length_ties"] == 1  # the tie gives longest against shortest
+    tie = next(r for r in rows if r["prompt"][0]["content"] == "p1")
+    assert tie["chosen"][0]["content"] == "zz" and tie["rejected"][0]["content"] in ("x", "y")
+    many = _built([["good", "bad"]] * 400, [[True, False]] * 400)
+    rows, counts = setting_rows(many, IFSettingSpec("noisy", "noisy", 0.3), seed=1)
+    flipped = sum(r["chosen"][0]["content"] == "bad" for r in rows)
+    assert flipped == counts["flipped"] and 0.22 < flipped / 400 < 0.38
+
+
+# -- recipes -------------------------------------------------------------------------------------------------
+
+
+def test_shipped_recipes_validate():
+    from mpo.recipe import load
+
+    for name in ("ifeval_quick", "ifeval_grid"):
+        r = load(ROOT / f"recipes/bench_llm/{name}.yaml")
+        assert r.kind == "ifeval_bench" and r.model == "smollm2-135m-instruct"
+    grid = load(ROOT / "recipes/bench_llm/ifeval_grid.yaml")
+    assert [o.label for o in grid.objectives][:6] == ["SFT", "DPO", "IPO", "CPO", "ORPO", "SimPO"]
+    assert {s.kind for s in grid.settings} == {"base", "noisy", "length"}
+
+
+@pytest.mark.parametrize("override, message", [
+    ("evaluation.judge=ifevl", "evaluation.judge: 'ifevl': unknown judge. Did you mean 'ifeval'?"),
+    ("settings=[{name: a}, {name: a}]", "settings.1.name: setting 'a' is named twice"),
+    ("settings=[{name: x, kind: length, flip: 0.3}]", "flip: only a noisy setting flips labels"),
+    ("sampling.samples=1", "samples: expected at least 2"),
+    ("objectives.0.recipe=nowhere.yaml", "objectives.0.recipe: no such recipe file"),
+    ("objectives.1.overrides=[peft=null]", "objectives.1.recipe: the bench trains LoRA adapters"),
+    ("seed=-1", "seed: expected an integer >= 0"),
+    ("prompts.tran=3", "prompts.tran: unknown key. Did you mean 'train'?"),
+])
+def test_bad_recipes_are_refused_before_work(override, message, capsys):
+    assert main(["bench-llm", str(ROOT / "recipes/bench_llm/ifeval_quick.yaml"), override, "--dry-run"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "ifeval_quick.yaml" in err
+
+
+# -- the whole chain on the real model ----------------------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
+    """SmolLM2-135M-Instruct: its samples scored, pairs, two objectives trained two steps each with LoRA,
+    greedy outputs judged by the checkers inside AlpacaEval, the tables; a rerun returns at once."""
+    pytest.importorskip("gguf")
+    out = tmp_path / "run"
+    args = ["bench-llm", str(ROOT / "recipes/bench_llm/ifeval_quick.yaml"), f"output_dir={out}",
+            f"sampling.cache_dir={tmp_path / 'cache'}", "prompts.train=8", "prompts.held_out=6", "sampling.samples=2",
+            "sampling.max_new_tokens=24", "evaluation.max_new_tokens=24", "seeds=1",
+            "objectives=[{recipe: ../llm/smollm2/sft.yaml, overrides: [stages.0.max_steps=2]}, "
+            "{recipe: ../llm/smollm2/dpo.yaml, overrides: [stages.0.max_steps=2]}]"]
+    assert main(args) == 0
+    assert (out / "DONE").is_file()
+    table = (out / "ifeval.md").read_text()
+    assert "*start model*" in table and "| SFT |" in table and "| DPO |" in table
+    doc = json.loads((out / "ifeval.json").read_text())
+    assert doc["held_out_prompts"] == 6 and set(doc["cells"]) == {"SFT", "DPO"}
+    cell = out / "cells" / "dpo" / "base" / "seed-0"
+    summary = json.loads((cell / "eval" / "alpaca_eval" / "ifeval" / "summary.json").read_text())
+    assert summary["true_reward"]["ifeval"]["prompt_level_strict"]["n"] == 6
+    assert summary["reference_true_reward"]["mean"] * 100 == pytest.approx(doc["start"]["prompt_level_strict"]["accuracy"])
+    run = json.loads((cell / "run.json").read_text())
+    assert run["model"]["shipped"]["sha256"] and run["model"]["name_or_path"] == "smollm2-135m-instruct"
+    data = json.loads((out / "data" / "base" / "data.json").read_text())
+    assert data["prompts"] == 8 and data["rows"] + data["tied"] + data["identical_or_empty"] == 8
+    stamp = (out / "ifeval.md").stat().st_mtime_ns
+    assert main(args) == 0  # finished: returns at once, nothing rewritten
+    assert (out / "ifeval.md").stat().st_mtime_ns == stamp
