@@ -15,6 +15,8 @@ Run folder (``output_dir``)::
     resolved_recipe.yaml, run.json        the recipe as run; versions, seed, cache folder
     prompts.json                          the held-out prompt records (what the judge checks)
     data/<setting>/train.jsonl            each setting's preference rows (+ data.json: what was dropped)
+    data/<setting>/train.ref.jsonl        the same with the start model's reference log-likelihoods, computed
+                                          once and shared by the rows that need them (+ reference.json)
     reference/                            the start model's greedy outputs and ifeval.json
     cells/<row>/<setting>/seed-<k>/       one mpo train run folder per cell, with eval/ and ifeval.json
     table.md, table.csv, runs.csv, report.json   mpo eval report over the cells
@@ -77,6 +79,10 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
         write_json_atomic(folder.path / "data" / s.name / "data.json", {"setting": s.name, "kind": s.kind,
                                                                         "flip": s.flip, **counts})
 
+    t0 = time.perf_counter()
+    shared = share_reference(r, data_paths, folder.path)  # reference log-likelihoods once per pool
+    timings["reference_precompute"] = time.perf_counter() - t0
+
     greedy = GenerationSettings(max_new_tokens=r.evaluation.max_new_tokens, batch_size=r.evaluation.batch_size)
     instructions = [x["prompt"] for x in held]
     t0 = time.perf_counter()
@@ -91,7 +97,8 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
     for row, s, k in bar:
         bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
         cell = folder.path / "cells" / _slug(row.label) / s.name / f"seed-{k}"
-        t, failure = run_cell(r, row, s, k, cell, data_paths[s.name], held, greedy, reference, prompts_file)
+        data = shared.get((row.label, s.name), data_paths[s.name])
+        t, failure = run_cell(r, row, s, k, cell, data, held, greedy, reference, prompts_file)
         if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
             failed.append({"cell": str(cell.relative_to(folder.path)), "objective": row.label, "setting": s.name,
                            "seed": k, **failure})
@@ -123,6 +130,34 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
                                            timings={k: v for k, v in timings.items() if k != "cells"}))
     folder.finish(cells=len(cells))
     return folder.path
+
+
+def share_reference(r: IFEvalBenchRecipe, data_paths: dict, run_dir: Path) -> dict:
+    """{(row label, setting): data file with the reference log-likelihoods}: computed once per setting's
+    pool (``llm.reference``) for the rows whose objective has a reference, and given to each such row
+    whose start model, tokenizer and truncation are those it was computed with (``signature``); every
+    other row trains on the plain file (and computes its own, as any ``mpo train`` run)."""
+    from llm.recipe import load_recipe as load_llm
+    from llm.reference import precompute, signature
+
+    rows = []
+    for row in r.objectives:
+        llm = load_llm(row.recipe, [*row.overrides, f"model.name_or_path={r.model}"])
+        if llm.stage_objective(len(llm.stages) - 1).needs_reference:
+            rows.append((row, signature(llm)))
+    if not rows:
+        return {}
+    first, sig = rows[0]
+    out = {}
+    for name, path in data_paths.items():
+        ref = path.with_name("train.ref.jsonl")
+        info_file = path.with_name("reference.json")
+        if not (ref.is_file() and info_file.is_file()):
+            info = precompute(first.recipe, [*first.overrides, f"model.name_or_path={r.model}"], path, ref)
+            info.update(computed_with=first.label, shared_by=[row.label for row, s in rows if s == sig])
+            write_json_atomic(info_file, info)
+        out.update({(row.label, name): ref for row, s in rows if s == sig})
+    return out
 
 
 def score_outputs(outputs_file: Path, held: list[dict]) -> dict:

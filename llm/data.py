@@ -217,6 +217,7 @@ def prepare_dataset(spec: DatasetSpec, seed: int, shuffle: bool = True, stats: d
     keep = {cols.chosen: "chosen", cols.rejected: "rejected"}
     if use_prompt:
         keep[cols.prompt] = "prompt"
+    keep.update({c: c for c in _reference_columns(ds, what)})
     ds = ds.select_columns(list(keep))
     renames = {k: v for k, v in keep.items() if k != v}
     if renames:
@@ -245,7 +246,28 @@ def prepare_dataset(spec: DatasetSpec, seed: int, shuffle: bool = True, stats: d
     if spec.fraction < 1.0:
         n = max(1, int(round(spec.fraction * len(ds))))
         ds = (ds.shuffle(seed=seed) if shuffle else ds).select(range(n))
-    return ds.select_columns(["prompt", "chosen", "rejected"])
+    return ds.select_columns(["prompt", "chosen", "rejected", *[c for c in REFERENCE_COLUMNS if c in ds.column_names]])
+
+
+REFERENCE_COLUMNS = ("ref_chosen_logps", "ref_rejected_logps")
+
+
+def _reference_columns(ds, what: str) -> list[str]:
+    """The precomputed reference log-likelihoods a dataset carries (TRL's column names; ``llm.reference``
+    writes them): both or neither, finite numbers. The trainer then runs no reference forward."""
+    import math
+
+    have = [c for c in REFERENCE_COLUMNS if c in ds.column_names]
+    if not have:
+        return []
+    if len(have) == 1:
+        raise InputError(f"{what}: has {have[0]!r} but not {[c for c in REFERENCE_COLUMNS if c not in have][0]!r}; "
+                         f"precomputed reference log-likelihoods need both columns (or neither)")
+    for c in REFERENCE_COLUMNS:
+        for i, v in enumerate(ds[c]):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"{what}: row {i}: {c} must be a finite number (a summed log-likelihood), got {v!r}")
+    return list(REFERENCE_COLUMNS)
 
 
 def build_split(specs: list[DatasetSpec], seed: int, shuffle: bool = True, stats: dict | None = None):
@@ -256,6 +278,9 @@ def build_split(specs: list[DatasetSpec], seed: int, shuffle: bool = True, stats
     formats = {_is_messages(p[0]["chosen"]) for p in parts}
     if len(formats) > 1:
         raise InputError("the datasets mix conversational and plain-text rows; use one format per recipe")
+    if len({tuple(p.column_names) for p in parts}) > 1:
+        raise InputError("some datasets carry precomputed reference log-likelihoods (ref_chosen_logps, "
+                         "ref_rejected_logps) and others do not; give them to every dataset of the mixture or none")
     ds = parts[0] if len(parts) == 1 else datasets.concatenate_datasets(parts)
     if shuffle:
         ds = ds.shuffle(seed=seed)

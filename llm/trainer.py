@@ -194,9 +194,10 @@ class MPOTrainer(DPOTrainer):
         return min(self.state.global_step / max_steps, 1.0) if max_steps > 0 else 0.0
 
     def reference_logps(self, inputs):
-        """Summed reference log-likelihoods of chosen and rejected: from the batch when precomputed,
-        else one no-grad forward of the reference (adapters disabled with PEFT)."""
-        if self.precompute_ref_logps:
+        """Summed reference log-likelihoods of chosen and rejected: from the batch when precomputed (by
+        TRL's ``precompute_ref_log_probs``, or given as dataset columns: ``llm.reference``), else one
+        no-grad forward of the reference (adapters disabled with PEFT)."""
+        if self.precompute_ref_logps or "ref_chosen_logps" in inputs:
             return inputs["ref_chosen_logps"], inputs["ref_rejected_logps"]
         self.reference_forward_passes += 1
         self.stage_totals()["reference_forward_passes"] += 1
