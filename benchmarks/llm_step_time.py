@@ -1,9 +1,12 @@
 """Training-step time of MPOTrainer against TRL's DPOTrainer, side by side in one run.
 
     python benchmarks/llm_step_time.py [--hidden 128 --layers 4 --batch 8 --steps 20 --rounds 5 --free simpo]
+    python benchmarks/llm_step_time.py --model smollm2-135m-instruct --data runs/bench_llm/ifeval_quick/data/base/train.jsonl \
+        --batch 4 --lora-r 16 --max-length 256 --steps 4 --rounds 3 --threads 2
 
-Three trainers on the same tiny Llama (random weights, built here), the same LoRA settings and the same
-synthetic preference data (tests/tiny_lm.py):
+Three trainers on the same model (default: a tiny Llama with random weights, built here; ``--model``: a
+real one, a shipped name, a Hub id or a folder), the same LoRA settings and the same preference data
+(default: tests/tiny_lm.py's synthetic rows; ``--data``: a JSON Lines file of prompt/chosen/rejected):
 
     trl-dpo     trl.DPOTrainer, loss_type="sigmoid"
     mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
@@ -49,6 +52,10 @@ def main(argv=None) -> int:
                    help="torch CPU threads (default 1: tiny models gain nothing from more, and on a shared 2-core "
                         "machine 2 threads per process oversubscribe the cores and swing step times 30x; 0: torch's "
                         "default)")
+    p.add_argument("--model", help="a real model instead of the tiny Llama (shipped name, Hub id or folder)")
+    p.add_argument("--data", help="preference rows (JSON Lines) instead of the synthetic ones")
+    p.add_argument("--lora-r", type=int, default=8)
+    p.add_argument("--max-length", type=int, default=None)
     p.add_argument("--json", help="also write the measurements to this file")
     args = p.parse_args(argv)
 
@@ -63,9 +70,21 @@ def main(argv=None) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    tok = tiny_lm.tiny_tokenizer()
-    base = tiny_lm.tiny_llama(tok, seed=0, hidden=args.hidden, layers=args.layers)
-    data = Dataset.from_list(tiny_lm.preference_rows(args.rows, seed=0))
+    if args.model:
+        from transformers import AutoModelForCausalLM, AutoTokenizer
+
+        from llm.shipped import resolve
+
+        tok = AutoTokenizer.from_pretrained(resolve(args.model))
+        base = AutoModelForCausalLM.from_pretrained(resolve(args.model), dtype=torch.float32)
+    else:
+        tok = tiny_lm.tiny_tokenizer()
+        base = tiny_lm.tiny_llama(tok, seed=0, hidden=args.hidden, layers=args.layers)
+    if args.data:
+        rows = [json.loads(x) for x in Path(args.data).read_text().splitlines() if x.strip()]
+        data = Dataset.from_list([{k: r[k] for k in ("prompt", "chosen", "rejected")} for r in rows])
+    else:
+        data = Dataset.from_list(tiny_lm.preference_rows(args.rows, seed=0))
     warmup = 3
     out = tempfile.mkdtemp(prefix="mpo-bench-")
     total = warmup + args.steps * args.rounds
@@ -73,10 +92,11 @@ def main(argv=None) -> int:
     def config():
         return DPOConfig(output_dir=out, per_device_train_batch_size=args.batch, max_steps=total,
                          learning_rate=1e-4, bf16=False, activation_checkpointing=False, report_to="none",
-                         save_strategy="no", use_cpu=not torch.cuda.is_available(), disable_tqdm=True, beta=0.1)
+                         save_strategy="no", use_cpu=not torch.cuda.is_available(), disable_tqdm=True, beta=0.1,
+                         **({"max_length": args.max_length} if args.max_length else {}))
 
     def lora():
-        return LoraConfig(r=8, lora_alpha=16, target_modules="all-linear", lora_dropout=0.0)
+        return LoraConfig(r=args.lora_r, lora_alpha=2 * args.lora_r, target_modules="all-linear", lora_dropout=0.0)
 
     trainers = {
         "trl-dpo": DPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data, processing_class=tok,
@@ -135,7 +155,8 @@ def main(argv=None) -> int:
 
     res = {
         "device": "cuda" if torch.cuda.is_available() else f"cpu ({torch.get_num_threads()} threads)",
-        "model": {"hidden": args.hidden, "layers": args.layers, "batch_pairs": args.batch, "lora_r": 8},
+        "model": ({"name": args.model} if args.model else {"hidden": args.hidden, "layers": args.layers})
+        | {"batch_pairs": args.batch, "lora_r": args.lora_r, "data": args.data or "tiny_lm.preference_rows"},
         "median_step_ms": {n: statistics.median(v) * 1e3 for n, v in per_round.items()},
         "mpo_dpo_over_trl_dpo": ratio("mpo-dpo", "trl-dpo"),
         f"{free}_over_mpo_dpo": ratio(free, "mpo-dpo"),
@@ -143,8 +164,9 @@ def main(argv=None) -> int:
         "reference_forward_passes": {n: getattr(t, "reference_forward_passes", None) for n, t in trainers.items()},
         "rounds": args.rounds, "steps_per_round": args.steps,
     }
-    print(f"\n{res['device']}, tiny Llama hidden {args.hidden} x {args.layers} layers, {args.batch} pairs per step, "
-          f"LoRA r 8; {args.rounds} rounds x {args.steps} steps")
+    what = args.model or f"tiny Llama hidden {args.hidden} x {args.layers} layers"
+    print(f"\n{res['device']}, {what}, {args.batch} pairs per step, LoRA r {args.lora_r}; {args.rounds} rounds x "
+          f"{args.steps} steps")
     for n, v in res["median_step_ms"].items():
         print(f"  {n:<12} {v:8.1f} ms/step")
     print(f"MPOTrainer(dpo) / DPOTrainer:          {res['mpo_dpo_over_trl_dpo']:.3f}   (goal <= 1.03)")
