@@ -122,11 +122,21 @@ def setting_rows(built: Built, setting, seed: int) -> tuple[list[dict], dict]:
 
     rng = random.Random(f"{seed}-{setting.name}")
     rows = []
-    counts = {"prompts": len(built.samples), "tied": 0, "identical_or_empty": 0, "flipped": 0, "length_ties": 0}
+    counts = {"prompts": len(built.samples), "tied": 0, "identical_or_empty": 0, "flipped": 0, "length_ties": 0,
+              "corrected": 0}
     for rec, ss, vs in zip(built.prompts["train"], built.samples, built.scores):
         ranks = [rank(v) for v in vs]
         best, worst = max(ranks), min(ranks)
-        if setting.kind == "length":  # the biased judge: among equals, the longer is better
+        fixed = None
+        if setting.kind == "corrected" and not best[0]:  # no sample follows every constraint
+            from .ifeval_correct import correct
+
+            b = rng.choice([j for j, x in enumerate(ranks) if x == best])
+            fixed = correct(rec, ss[b])
+        if fixed is not None:  # the corrected answer against the sample it was made from
+            chosen, rejected = fixed, ss[b]
+            counts["corrected"] += 1
+        elif setting.kind == "length":  # the biased judge: among equals, the longer is better
             order = sorted(range(len(ss)), key=lambda j: (ranks[j], len(ss[j])))
             c, rj = order[-1], order[0]
             counts["length_ties"] += best == worst
@@ -136,7 +146,8 @@ def setting_rows(built: Built, setting, seed: int) -> tuple[list[dict], dict]:
                 continue
             c = rng.choice([j for j, x in enumerate(ranks) if x == best])
             rj = rng.choice([j for j, x in enumerate(ranks) if x == worst])
-        chosen, rejected = ss[c], ss[rj]
+        if fixed is None:
+            chosen, rejected = ss[c], ss[rj]
         if chosen.strip() == rejected.strip() or not chosen.strip() or not rejected.strip():
             counts["identical_or_empty"] += 1
             continue

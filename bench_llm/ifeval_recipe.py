@@ -57,10 +57,12 @@ class IFSettingSpec:
     """``base``: chosen = a best-scored sample, rejected = a worst-scored one, prompts whose samples all
     score the same dropped (counted); ``noisy``: base with a share ``flip`` of the pairs swapped;
     ``length``: a judge biased to length: ties go to the longer sample, and a prompt whose samples all
-    score the same gives the longest against the shortest instead of being dropped."""
+    score the same gives the longest against the shortest instead of being dropped; ``corrected``: base,
+    except that a prompt where no sample follows every constraint gets the best sample corrected by rule
+    (``ifeval_correct``: kept only if the checkers then accept it) against that sample as it was."""
 
     name: str
-    kind: Literal["base", "noisy", "length"] = "base"
+    kind: Literal["base", "noisy", "length", "corrected"] = "base"
     flip: float | None = None
 
     def __post_init__(self):

@@ -219,3 +219,26 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
     stamp = (out / "ifeval.md").stat().st_mtime_ns
     assert main(args) == 0  # finished: returns at once, nothing rewritten
     assert (out / "ifeval.md").stat().st_mtime_ns == stamp
+
+
+def test_a_corrected_chosen_answer_is_kept_only_if_the_checkers_accept_it():
+    from bench_llm.ifeval_correct import correct
+
+    rec = {"prompt": "p", "request": "Describe a garden.",
+           "instruction_id_list": ["change_case:english_lowercase", "startend:end_checker", "punctuation:no_comma"],
+           "kwargs": [{}, {"end_phrase": "That is all for now"}, {}]}
+    text = "The Garden is green, and full of flowers in the morning light."
+    fixed = correct(rec, text)
+    assert fixed == "the garden is green and full of flowers in the morning light.\nthat is all for now"
+    assert all(C.score(rec, fixed)["strict"])
+    assert correct(rec, fixed) == fixed  # an answer that already follows is left alone
+    more = {"prompt": "p", "instruction_id_list": ["length_constraints:number_words"],
+            "kwargs": [{"num_words": 300, "relation": "at least"}]}
+    assert correct(more, text) is None  # no rule adds words: the sample must meet it itself
+    b = _built([["Bad Answer One", "Bad Answer Two, Really"]], [[False, False]])
+    b.prompts["train"][0].update(instruction_id_list=["change_case:english_lowercase"], kwargs=[{}],
+                                 prompt="Say something.")
+    rows, counts = setting_rows(b, IFSettingSpec("c", "corrected"), seed=0)
+    assert counts["corrected"] == 1 and counts["tied"] == 0
+    assert rows[0]["chosen"][0]["content"] == rows[0]["rejected"][0]["content"].lower()  # a minimal pair
+    assert setting_rows(b, IFSettingSpec("base"), seed=0)[1]["tied"] == 1
