@@ -427,3 +427,15 @@ def test_errors_name_the_bad_value_and_the_fix():
         P.project(np.arange(3), "l2")
     assert P.as_potential({"name": "tsallis", "q": 1.5}) == P.potential("tsallis", q=1.5)
     assert hash(P.as_potential("negentropy")) == hash(P.potential("log"))
+
+
+@pytest.mark.parametrize("x, message", [
+    (np.array([[0.2, np.nan, 0.1]]), "nan at index"),
+    (np.array([[0.2, np.inf, 0.1]]), "inf at index"),
+    (np.array([[0.2, 0.1], [-np.inf, -np.inf]]), r"row \(1,\) forbids every action"),
+])
+def test_nan_infinity_or_no_allowed_action_is_refused(x, message):
+    for name, prm, tag in MAPS:  # unchecked, Tsallis q > 1 returned all zeros for these
+        for method in ("auto", "bisection"):
+            with pytest.raises(mpo.InputError, match=message):
+                P.project(x, P.potential(name, **prm), method=method)

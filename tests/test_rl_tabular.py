@@ -211,3 +211,19 @@ def test_errors_name_the_bad_value_and_the_fix():
         T.policy_mirror_descent(mdp, "l2", [0.1], pi0=np.ones((2, 2)))
     with pytest.raises(mpo.ConfigError, match="positive"):
         T.npg(mdp, [0.1, -1.0])
+
+
+@pytest.mark.parametrize("bad, message", [
+    (lambda pi: pi + np.array([0.75, -0.75]), "negative probability"),  # rows [1.25, -0.25] sum to 1
+    (lambda pi: pi * 1.1, "sums to"),
+    (lambda pi: np.where(np.arange(pi.size).reshape(pi.shape) == 0, np.nan, pi), "non-finite"),
+    (lambda pi: pi[:, :1], "shape"),
+])
+def test_a_non_policy_is_refused_by_pmd_npg_and_evaluation(bad, message):
+    mdp = T.random_mdp(3, 2, gamma=0.9, seed=0)
+    pi = bad(T.uniform_policy(mdp))
+    for call in (lambda: T.policy_evaluation(mdp, pi), lambda: T.visitation(mdp, pi),
+                 lambda: T.policy_mirror_descent(mdp, "negentropy", [1.0], pi0=pi),
+                 lambda: T.npg(mdp, [1.0], pi0=pi), lambda: T.projected_q_ascent(mdp, [1.0], pi0=pi)):
+        with pytest.raises(mpo.InputError, match=message):
+            call()

@@ -323,6 +323,20 @@ def _check_input(x):
         raise InputError(f"projection input must be a real floating array, got dtype {x.dtype}; cast it first")
     if x.ndim == 0 or x.shape[-1] < 1:
         raise InputError(f"projection input needs a last axis of actions, got shape {tuple(x.shape)}")
+    if isinstance(x, np.ndarray):
+        # NaN, +inf, or a row with every action at -inf has no projection (unchecked, Tsallis maps with
+        # q > 1 return all zeros: not a policy); -inf alone marks a forbidden action. Arrays inside traced
+        # JAX code cannot be inspected here; their callers check their inputs.
+        bad = np.isnan(x) | (x == np.inf)
+        if bad.any():
+            at = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise InputError(f"projection input has {x[at]} at index {at}; a projection needs finite mirror "
+                             f"coordinates (-inf only for forbidden actions): check the Q-values and step sizes "
+                             f"that produced them")
+        dead = np.all(x == -np.inf, axis=-1)
+        if dead.any():
+            at = tuple(int(i) for i in np.argwhere(dead)[0])
+            raise InputError(f"projection input row {at} forbids every action (all -inf): no policy is left")
     return xp
 
 

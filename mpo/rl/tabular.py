@@ -101,8 +101,8 @@ def exact_values(xp, P, r, gamma, pi):
 
 
 def policy_evaluation(mdp: TabularMDP, pi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact (V, Q) of pi on ``mdp`` (``exact_values``)."""
-    return exact_values(np, mdp.P, mdp.r, mdp.gamma, pi)
+    """Exact (V, Q) of pi on ``mdp`` (``exact_values``); ``pi`` must be a policy (``check_policy``)."""
+    return exact_values(np, mdp.P, mdp.r, mdp.gamma, check_policy(mdp, pi))
 
 
 def visitation(mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray | None = None) -> np.ndarray:
@@ -111,7 +111,7 @@ def visitation(mdp: TabularMDP, pi: np.ndarray, mu: np.ndarray | None = None) ->
     ``mu`` defaults to ``mdp.mu``; a (K, S) array gives one distribution per row (the identity: one
     per start state)."""
     mu = mdp.mu if mu is None else np.asarray(mu, dtype=np.float64)
-    P_pi = np.einsum("sa,sat->st", pi, mdp.P)
+    P_pi = np.einsum("sa,sat->st", check_policy(mdp, pi), mdp.P)
     M = np.linalg.inv(np.eye(mdp.n_states) - mdp.gamma * P_pi)
     return (1.0 - mdp.gamma) * mu @ M
 
@@ -208,13 +208,35 @@ class PMDTrace(NamedTuple):
     lam: np.ndarray | None
 
 
+def check_policy(mdp: TabularMDP, pi, what: str = "pi") -> np.ndarray:
+    """``pi`` as a float64 policy of ``mdp``: shape (S, A), finite, non-negative, rows summing to 1
+    (to 1e-8); anything else is an ``InputError`` naming the first bad row (a non-policy would give
+    values and iterates that mean nothing, or NaN, without an error)."""
+    pi = np.asarray(pi, dtype=np.float64)
+    shape = (mdp.n_states, mdp.n_actions)
+    if pi.shape != shape:
+        raise InputError(f"{what} must be a policy of shape {shape} (states x actions), got shape {pi.shape}")
+    if not np.isfinite(pi).all():
+        s = int(np.argwhere(~np.isfinite(pi))[0, 0])
+        raise InputError(f"{what}: row {s} has a non-finite entry ({pi[s].tolist()}); a policy's rows are "
+                         f"probability vectors")
+    if (pi < 0).any():
+        s = int(np.argwhere(pi < 0)[0, 0])
+        raise InputError(f"{what}: row {s} has a negative probability ({pi[s].tolist()}); a policy's rows are "
+                         f"probability vectors")
+    sums = pi.sum(-1)
+    if not np.allclose(sums, 1.0, rtol=0.0, atol=1e-8):
+        s = int(np.argmax(np.abs(sums - 1.0)))
+        raise InputError(f"{what}: row {s} sums to {sums[s]!r}, not 1; normalise each state's row "
+                         f"(pi / pi.sum(-1, keepdims=True))")
+    return pi
+
+
 def _check_run(mdp, etas, pi0):
     etas = np.asarray(etas, dtype=np.float64)
     if etas.ndim != 1 or np.any(~(etas > 0)):
         raise ConfigError("step sizes must be a 1-D sequence of positive numbers (see step_sizes)")
-    pi0 = uniform_policy(mdp) if pi0 is None else np.asarray(pi0, dtype=np.float64)
-    if pi0.shape != (mdp.n_states, mdp.n_actions) or not np.allclose(pi0.sum(-1), 1.0):
-        raise InputError(f"pi0 must be a policy of shape {(mdp.n_states, mdp.n_actions)} with rows summing to 1")
+    pi0 = uniform_policy(mdp) if pi0 is None else check_policy(mdp, pi0, "pi0")
     return etas, pi0
 
 
