@@ -21,6 +21,7 @@ Run folder (``output_dir``)::
     cells/<row>/<setting>/seed-<k>/       one mpo train run folder per cell, with eval/ and ifeval.json
     table.md, table.csv, runs.csv, report.json   mpo eval report over the cells
     ifeval.md, ifeval.json                IFEval's four accuracies per row and setting, gains over the start
+    constraints.png                       per constraint type: the share followed (strict), start and rows
     timings.json                          wall time of each stage; DONE when everything finished
 
 A killed run resumes where it stopped: finished cells are skipped.
@@ -124,6 +125,7 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
         text += "\nDiverged runs (not in the table):\n" + "\n".join(
             f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
     folder.write_text("ifeval.md", text)
+    plot_constraints(folder.path, held, start, scored)
     folder.write_json("timings.json", timings)
     folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="done",
                                            cache=str(built.folder), model=model_identity(r.model), failed_cells=failed,
@@ -261,3 +263,52 @@ def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
                   "averaged over seeds), mean ± SE over prompts. Inst: instruction level; loose: lm-eval's loose "
                   "rules. Checkers: lm-eval's IFEval instructions."]
     return "\n".join(lines) + "\n"
+
+
+def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict) -> Path | None:
+    """Per constraint type (rows of the figure), the share of held-out instructions followed (strict) by
+    the start model and by each row, one panel per setting (each row's seeds pooled)."""
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+
+    def shares(docs) -> dict:
+        c: dict = {}
+        for d in docs:
+            for x, r in zip(held, d["results"]):
+                for i, ok in zip(x["instruction_id_list"], r["strict"]):
+                    c.setdefault(i, [0, 0])
+                    c[i][0] += ok
+                    c[i][1] += 1
+        return {k: a / b for k, (a, b) in c.items()}
+
+    base = shares([start])
+    types = sorted(base, key=lambda k: (base[k], k))
+    settings = sorted({s for _, s in scored})
+    labels = list(dict.fromkeys(label for label, _ in scored))
+    fig, axes = plt.subplots(1, len(settings), figsize=(4.5 * len(settings) + 2.5, 0.28 * len(types) + 1.5),
+                             squeeze=False, sharey=True)
+    h = 0.8 / (len(labels) + 1)
+    for ax, setting in zip(axes[0], settings):
+        series = [("start model", base)] + [(lab, shares(scored[(lab, setting)])) for lab in labels
+                                            if (lab, setting) in scored]
+        for j, (lab, sh) in enumerate(series):
+            ys = [i + (j - len(series) / 2) * h for i in range(len(types))]
+            ax.barh(ys, [100 * sh.get(t, 0.0) for t in types], h, label=lab, color="0.6" if j == 0 else None)
+        ax.set_title(setting, fontsize=9)
+        ax.set_xlabel("followed (strict), % of held-out instructions", fontsize=8)
+        ax.set_xlim(0, 100)
+    axes[0][0].set_yticks(range(len(types)))
+    axes[0][0].set_yticklabels([t.split(":")[1] for t in types], fontsize=7)
+    axes[0][-1].legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = Path(run_dir) / "constraints.png"
+    tmp = path.with_suffix(".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    tmp.replace(path)
+    return path
