@@ -153,7 +153,7 @@ def test_judge_runs_inside_alpaca_eval_with_the_true_reward(tmp_path):
 def test_shipped_recipes_validate():
     for path in sorted((ROOT / "recipes" / "bench_llm").glob("*.yaml")):
         r = validate_file(path)
-        assert r.kind == "llm_bench"
+        assert r.kind == ("ifeval_bench" if path.stem.startswith("ifeval") else "llm_bench")
     q = validate_file(ROOT / "recipes" / "bench_llm" / "quickstart.yaml")
     assert [o.label for o in q.objectives] == ["SFT", "DPO", "IPO", "CPO", "ORPO", "SimPO", "TA-MPO (1)",
                                                "TA-MPO (2)", "TA-MPO (3)", "discovered on TLA noisy-0.3"]
