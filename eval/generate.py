@@ -296,7 +296,9 @@ def generation_config(settings: GenerationSettings, tokenizer, model=None):
 def _spec_record(spec: ModelSpec) -> dict:
     rec = dataclasses.asdict(spec)
     rec["chat_template"] = None  # recorded as text + hash separately
-    rec["shipped"] = shipped.provenance(spec.name_or_path)  # a packaged model: its file's SHA-256 (llm.shipped)
+    prov = shipped.provenance(spec.name_or_path)
+    if prov:  # a model a package ships: its file's SHA-256 (llm.shipped); other records stay as they were
+        rec["shipped"] = prov
     if spec.adapter:
         w = Path(spec.adapter) / "adapter_model.safetensors"
         rec["adapter_sha256"] = sha256_file(w) if w.is_file() else None

@@ -116,12 +116,13 @@ def lora_config(spec: PeftSpec):
 
 
 def model_record(r: LLMRecipe, tokenizer_template: str | None) -> dict:
-    """The ``model`` and ``tokenizer`` entries of run.json (the contract ``mpo eval generate`` reads)."""
+    """The ``model`` and ``tokenizer`` entries of run.json (the contract ``mpo eval generate`` reads);
+    a model a package ships adds ``shipped``: the package, the file and its SHA-256."""
+    prov = shipped.provenance(r.model.name_or_path)
     return {
         "model": {"name_or_path": r.model.name_or_path, "revision": r.model.revision,
                   "trust_remote_code": r.model.trust_remote_code, "dtype": r.model.dtype,
-                  "load_in_4bit": r.model.load_in_4bit,
-                  "shipped": shipped.provenance(r.model.name_or_path)},  # package, file and its SHA-256
+                  "load_in_4bit": r.model.load_in_4bit, **({"shipped": prov} if prov else {})},
         "tokenizer": {"name_or_path": r.tokenizer.name_or_path or r.model.name_or_path,
                       "chat_template": tokenizer_template},
     }
