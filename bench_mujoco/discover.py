@@ -218,85 +218,154 @@ def _dataset_view(r: DiscoverRecipe):
 
 
 def _space(r: DiscoverRecipe, source, start_logps):
-    """The search space; a learned space without ``logp_norm`` normalises psi's and phi^-1's hidden
-    units by the mean and standard deviation of the training pairs' log-likelihoods under the start."""
+    """The search space. A learned space's hidden units see normalised inputs, the norms read from the
+    training pairs under the start where the recipe leaves them null: psi's and phi^-1's (``logp_norm``)
+    the mean and standard deviation of the log-likelihoods; g's (``margin_norm``) shift 0 (log sigmoid
+    bends at 0) and the root mean square of the start's margins. At trajectory scale both are thousands
+    of nats; a unit scale would put every hidden unit of g at its clip (docs/discovery.md)."""
     from .discover_recipe import build_space
 
     norm = r.search.logp_norm
     if norm is None:
         norm = [float(np.mean(start_logps)), float(max(np.std(start_logps), 1e-3))]
-    return build_space(r.search, source or "<recipe>", norm)
+    space = build_space(r.search, source or "<recipe>", norm)
+    if space.kind != "learned" or r.search.margin_norm is not None:
+        return space
+    rms = float(np.sqrt(np.mean(start_margins(space.base, start_logps) ** 2)))
+    return build_space(r.search, source or "<recipe>", norm, [0.0, max(rms, 1e-3)])
+
+
+def start_margins(obj, logps: np.ndarray) -> np.ndarray:
+    """What g reads on each pair (N, 2) under the objective's start (mpo_1s: phi^-1(lw) - phi^-1(ll);
+    ta_mpo: beta times that, minus gamma; mpo_2s: beta times that, the reference's terms left out: they
+    are the same agent's at the stage's start, so this is the scale the margins can grow to)."""
+    p = obj.params
+    u, sq = p["phi_inv"], p.get("squash_density", False)
+    lw, ll = np.asarray(logps[:, 0], np.float64), np.asarray(logps[:, 1], np.float64)
+    d = np.asarray(u(np, lw, sq) - u(np, ll, sq), np.float64)
+    if obj.name == "ta_mpo":
+        return p["beta"] * d - p["gamma"]
+    return p["beta"] * d if obj.name == "mpo_2s" else d
 
 
 def _short(space, theta) -> str:
     return space.describe(theta) if space.kind == "coefficients" else f"{space.base.name}, mean of the search"
 
 
-def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_dir: Path):
-    """``fitness(population (P, d), keys (P,), generation) -> (P,)``: train one agent per member, return
-    its mean return (NaN for a member whose training diverged); the generation names its members' file."""
-    import jax
-    from tqdm import tqdm
-
+def member_stages(r: DiscoverRecipe, space):
+    """(stages before the candidate's own, which every member shares; the candidate's stages)."""
     from . import offline
-    from .evaluate import evaluate_agents
 
     plan = r.plan(space)
     first = next(i for i, (obj, _, _) in enumerate(plan) if obj is space.base)
     prefix = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr) for j, (obj, ep, lr) in enumerate(plan[:first])]
     searched = [offline.Stage(obj, ep, f"{first + j}-{obj.name}", lr, space if obj is space.base else None)
                 for j, (obj, ep, lr) in enumerate(plan[first:])]
+    return prefix, searched
+
+
+def train_members(r: DiscoverRecipe, space, data, config, start, population, keys, where: str, tick=None,
+                  shared_key=None):
+    """Train one agent per row of ``population`` (A, d) with shuffling keys ``keys`` (A, 2) uint32; the
+    shared stages train once (on ``shared_key`` (1, 2), default ``keys[:1]``: with several processes,
+    the population's first key, so that every process trains the same) and every agent starts from it. Returns (params
+    stacked, the ids of agents whose training was not finite (their weights reset to the start's),
+    metrics)."""
+    from . import offline
+
+    prefix, searched = member_stages(r, space)
     t = r.training
     optimizer = offline.OptimizerSettings(t.minibatch_size, t.learning_rate, t.max_grad_norm)
+    tick = tick or (lambda n: None)
+    init, done = start, 0
+    if prefix:  # candidate-independent: one agent, then every member starts from it
+        init, _ = offline.train_agents(data, prefix, config, start, optimizer, keys=keys[:1] if shared_key is None else shared_key, progress_fn=tick,
+                                       where=f"{where}, shared stages")
+        done = sum(s.epochs for s in prefix)
+    A = population.shape[0]
+    init = {k: np.repeat(v, A, 0) for k, v in init.items()}
+    params, metrics = offline.train_agents(data, searched, config, init, optimizer, keys=keys, theta=population,
+                                           progress_fn=lambda n: tick(done + n), where=where, on_non_finite="flag")
+    params = {k: np.array(v) for k, v in params.items()}
+    failed = sorted(int(a) for a in metrics["non_finite"])
+    for a in failed:  # evaluate the start instead of NaN weights; the fitness is NaN anyway
+        for k in params:
+            params[k][a] = init[k][a]
+    return params, failed, metrics
+
+
+def agent_keys(keys_u32: np.ndarray, agents: int) -> np.ndarray:
+    """(P, 2) member keys -> (P * agents, 2): member i's agents are rows i*agents .. i*agents + agents - 1,
+    each with its own key split from the member's (partners that share a key share their agents' keys).
+    With one agent per member, the member's key itself."""
+    import jax
+
+    if agents == 1:
+        return keys_u32
+    ks = jax.vmap(lambda k: jax.random.split(k, agents))(jax.random.wrap_key_data(keys_u32))
+    return np.asarray(jax.random.key_data(ks), np.uint32).reshape(-1, keys_u32.shape[-1])
+
+
+def common_keys(r: DiscoverRecipe, population: int) -> tuple[np.ndarray, int]:
+    """``fitness.common_seeds``: the shuffling keys (every member the same) and the evaluation seed of
+    the whole search, drawn once from the recipe's seed, apart from the ES's own key."""
+    import jax
+
+    k = jax.random.fold_in(jax.random.key(r.seed), 0x5EED)
+    k = np.asarray(jax.random.key_data(k), np.uint32)
+    return np.repeat(k[None], population, 0), int(k[0] % (2**31 - 1))
+
+
+def make_fitness(r: DiscoverRecipe, space, data, config, start, task, members_dir: Path):
+    """``fitness(population (P, d), keys (P,), generation) -> (P,)``: train ``fitness.agents`` agents per
+    member, return the mean of their mean returns (NaN for a member one of whose agents diverged); the
+    generation names its members' file. With ``fitness.common_seeds`` the keys passed in are replaced by
+    the search's fixed ones."""
+    import jax
+    from tqdm import tqdm
+
+    from .evaluate import evaluate_agents
+
+    f = r.fitness
+    prefix, searched = member_stages(r, space)
     epochs = sum(s.epochs for s in prefix + searched)
 
     def fitness(population, keys, g):
         everyone = np.asarray(population, np.float32)
         kall = np.asarray(jax.random.key_data(keys), np.uint32)
+        eval_seed = int(kall[0, 0] % (2**31 - 1))  # the same starts for every member, on every process
+        if f.common_seeds:
+            kall, eval_seed = common_keys(r, everyone.shape[0])
         mine = distributed.member_slice(everyone.shape[0])  # all members with one process
-        pop, kdata = everyone[mine], kall[mine]
+        pop, kdata = everyone[mine], agent_keys(kall[mine], f.agents)
         P = pop.shape[0]
-        bar = tqdm(total=epochs, unit="epoch", leave=False, position=1, desc=f"  generation {g}: {P} agents",
+        bar = tqdm(total=epochs, unit="epoch", leave=False, position=1, desc=f"  generation {g}: {P * f.agents} agents",
                    disable=not distributed.is_writer())
-        done = 0
-
-        def tick(n):
-            bar.update(done + n - bar.n)
-
         t0 = time.time()
         try:
-            init = start
-            if prefix:  # candidate-independent: one agent, then every member starts from it
-                init, _ = offline.train_agents(data, prefix, config, start, optimizer, keys=kall[:1], progress_fn=tick,
-                                               where=f"generation {g}, shared stages")
-                done = sum(s.epochs for s in prefix)
-            init = {k: np.repeat(v, P, 0) for k, v in init.items()}
-            params, metrics = offline.train_agents(data, searched, config, init, optimizer, keys=kdata, theta=pop,
-                                                   progress_fn=tick, where=f"generation {g}", on_non_finite="flag")
+            params, failed, metrics = train_members(r, space, data, config, start, np.repeat(pop, f.agents, 0), kdata,
+                                                    f"generation {g}", tick=lambda n: bar.update(n - bar.n),
+                                                    shared_key=kall[:1])
         finally:
             bar.close()
-        params = {k: np.array(v) for k, v in params.items()}
         train_s = time.time() - t0
-        failed = sorted(int(a) for a in metrics["non_finite"])
-        for a in failed:  # evaluate the start instead of NaN weights; the fitness is NaN anyway
-            for k in params:
-                params[k][a] = init[k][a]
-        eval_seed = int(kall[0, 0] % (2**31 - 1))  # the same starts for every member, on every process
         t1 = time.time()
-        res = evaluate_agents(params, config, task, r.fitness.episodes, eval_seed, r.fitness.engine,
-                              r.fitness.deterministic, r.fitness.episode_length, r.nthread, common_noise=True)
-        fit = res["return"].mean(1).astype(np.float64)
-        fit[failed] = np.nan
+        res = evaluate_agents(params, config, task, f.episodes, eval_seed, f.engine, f.deterministic,
+                              f.episode_length, r.nthread, common_noise=True)
+        fit = res["return"].reshape(P, f.agents, -1).mean((1, 2)).astype(np.float64)
+        fit[sorted({a // f.agents for a in failed})] = np.nan
         fit = distributed.gather(fit)  # every member's, in member order, on every process
         if not distributed.is_writer():
             return fit
         write_json_atomic(members_dir / f"gen_{g:04d}.json", {
-            "generation": g, "fitness": [None if not np.isfinite(f) else float(f) for f in fit],
-            "non_finite": {str(int(a) + mine.start): m for a, m in metrics["non_finite"].items()},  # this process's
-            "processes": distributed.process_count(), "eval_seed": eval_seed, "train_s": round(train_s, 2),
-            "eval_s": round(time.time() - t1, 2), "agents_per_minute": round(P / (train_s / 60.0), 2)})
+            "generation": g, "fitness": [None if not np.isfinite(x) else float(x) for x in fit],
+            # this process's agents (member = agent // fitness.agents), offset to the population's numbering
+            "non_finite": {str(int(a) + mine.start * f.agents): m for a, m in metrics["non_finite"].items()},
+            "agents_per_member": f.agents, "processes": distributed.process_count(), "eval_seed": eval_seed,
+            "train_s": round(train_s, 2), "eval_s": round(time.time() - t1, 2),
+            "agents_per_minute": round(P * f.agents / (train_s / 60.0), 2)})
         for a in failed:
-            log.warning("generation %d, member %d diverged (worst rank): %s", g, a, metrics["non_finite"][str(a)])
+            log.warning("generation %d, member %d diverged (worst rank): %s", g, a // f.agents, metrics["non_finite"][str(a)])
         return fit
 
     return fitness

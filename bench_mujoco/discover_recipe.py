@@ -41,7 +41,7 @@ class SearchSpec:
     hidden: int = 126  # hidden units per learned function (a multiple of 9)
     params: dict[str, Any] = field(default_factory=dict)  # init's hyper-parameters (beta, lam, alpha)
     logp_norm: list[float] | None = None  # (shift, scale) of psi's and phi^-1's hidden units; null: from the data
-    margin_norm: list[float] = field(default_factory=lambda: [0.0, 1.0])  # (shift, scale) of g's hidden units
+    margin_norm: list[float] | None = None  # (shift, scale) of g's hidden units; null: from the data
     # both
     stages: list[RowStageSpec] | None = None  # the candidate's stage plan ("self" = the candidate); default as the bench
 
@@ -52,6 +52,25 @@ class SearchSpec:
             v = getattr(self, k)
             if v is not None and (len(v) != 2 or not v[1] > 0):
                 raise ConfigError(f"{k}: expected [shift, scale] with scale > 0, got {v}")
+
+
+@dataclass
+class FitnessSpec(EpisodesSpec):
+    """How a member is scored: the mean return of ``agents`` agents trained with it, ``episodes`` each.
+
+    ``common_seeds``: every member of every generation trains with the same shuffling keys and meets the
+    same evaluation starts and action noise (drawn once from the search's seed), so fitnesses differ by
+    the candidate, not by luck, across the whole search (common random numbers); false: new ones every
+    generation, shared only within an antithetic pair (the shuffling) and within a generation (the
+    evaluation). The comparison always uses fresh ones, so a search that fits its own seeds is caught
+    there. docs/discovery.md, "How noisy is a fitness", measures what each buys."""
+
+    agents: int = 1  # agents per member (different shuffling keys); the fitness is their mean
+    common_seeds: bool = False
+
+    def __post_init__(self):
+        super().__post_init__()
+        check_positive(self, integers=("agents",))
 
 
 @dataclass
@@ -108,7 +127,7 @@ class DiscoverRecipe:
     strategy: StrategySpec = field(default_factory=StrategySpec)  # mpo.es; the defaults are Table 7's
     generations: int = 256
     training: InnerRunSpec = field(default_factory=InnerRunSpec)
-    fitness: EpisodesSpec = field(default_factory=EpisodesSpec)
+    fitness: FitnessSpec = field(default_factory=FitnessSpec)
     comparison: ComparisonSpec | None = field(default_factory=ComparisonSpec)
     output_dir: str | None = None
     nthread: int | None = None
@@ -122,6 +141,8 @@ class DiscoverRecipe:
         """[(objective, epochs, learning rate), ...]; the candidate's stages carry the space's base objective."""
         return plan_stages(space.base, self.search.stages, self.training, source, "search")
 
+
+EPISODE_KEYS = tuple(f.name for f in dataclasses.fields(EpisodesSpec))  # what the comparison's evaluation shares
 
 # What each space reads of ``search`` (``stages`` is both's); a key of the other space that is set would
 # be silently ignored, so validation refuses it (a user who switches spaces in an override meant something).
@@ -154,7 +175,7 @@ def _flow(value) -> str:
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
 
 
-def build_space(s: SearchSpec, source: str, logp_norm):
+def build_space(s: SearchSpec, source: str, logp_norm, margin_norm=None):
     from mpo.search_space import SearchSpace
 
     try:
@@ -165,7 +186,7 @@ def build_space(s: SearchSpec, source: str, logp_norm):
             base = core.objective_from_spec(s.objective, source, "search.objective")
             return SearchSpace.coefficients(base, s.coefficients)
         return SearchSpace.learned(s.init, s.learn, s.hidden, logp_norm=tuple(logp_norm),
-                                   margin_norm=tuple(s.margin_norm), **s.params)
+                                   margin_norm=tuple(margin_norm or s.margin_norm or (0.0, 1.0)), **s.params)
     except ConfigError as e:
         if str(e).startswith(source):
             raise
@@ -202,7 +223,8 @@ def comparison_recipe(r: DiscoverRecipe, objective_file: str, output_dir: str, t
         "settings": [core.to_dict(s) for s in settings],
         "objectives": baselines + [row],
         "training": {**core.to_dict(r.training), "agents": c.agents},
-        "evaluation": {**core.to_dict(r.fitness), "episodes": c.episodes, "reference_agents": True},
+        "evaluation": {**{k: v for k, v in core.to_dict(r.fitness).items() if k in EPISODE_KEYS},
+                       "episodes": c.episodes, "reference_agents": True},
         "output_dir": output_dir, "nthread": r.nthread, "seed": c.seed,
     }
 

@@ -1,0 +1,21 @@
+# The CPU preset on mixed data: 1S-MPO with g, psi and phi^-1 learned, started at ORPO, searched on TLA
+# mixed (Table 1 discovers on mixed with 2S-MPO too: tla_2s_learned_mixed.yaml).
+# The same code path as the paper-scale searches, scaled down (docs/discovery.md, "The learned space on
+# a CPU", sets each quantity beside Table 7's): 36 hidden units instead of 126, 16 members instead of
+# 256, 20 generations instead of 256, sigma 0.1 instead of 0.03, 256 rows instead of 1280; 100
+# episodes per member as in Table 7, with common random numbers for the whole search. About 35 minutes
+# alone on a 2-core CPU for the search, then the comparison.
+#     mpo discover recipes/discover/tla_1s_learned_mixed_cpu.yaml
+base: _base/tla_cpu_search.yaml
+name: tla-1s-learned-mixed-cpu
+description: "TLA mixed: 1S-MPO with learned g, psi, phi^-1 from ORPO (CPU preset)"
+setting: {name: mixed, kind: mixed}
+search:
+  space: learned
+  init: orpo
+  learn: [g, psi, phi_inv]
+  hidden: 36
+  params: {lam: 0.1}
+strategy: {name: open_es, population: 16, sigma: 0.1, sigma_decay: 0.99, learning_rate: 0.02}
+generations: 20
+output_dir: runs/discover/tla-1s-learned-mixed-cpu
