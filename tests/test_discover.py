@@ -254,7 +254,6 @@ def test_toy_search_writes_a_complete_run_folder(toy_run):
 
 
 @pytest.mark.slow
-@pytest.mark.slow
 def test_baselines_tuned_with_a_stated_budget_before_the_comparison(toy_run, tmp_path):
     """comparison.tuning: DPO's beta is searched like the found objective (population x generations
     runs, its own seed and run folder), SFT has nothing to tune; the comparison trains the tuned beta
@@ -313,6 +312,62 @@ def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch, cap
     for w, g in zip(want, got, strict=True):
         assert {k: v for k, v in w.items() if k != "wall_s"} == {k: v for k, v in g.items() if k != "wall_s"}
     assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
+
+
+LEARNED_TOY = ("search={space: learned, init: orpo, hidden: 9, params: {lam: 0.1}}", "strategy.sigma=0.1",
+               "fitness.agents=2", "fitness.common_seeds=true", "comparison=null")
+
+
+def test_learned_toy_search_with_common_seeds_resumes_where_it_stopped(tmp_path, monkeypatch):
+    """The learned space (g, psi, phi^-1 from ORPO), two agents per member, common random numbers: the
+    norms come from the data, every generation meets the same evaluation starts, and a search killed
+    after its first generation resumes and ends where an uninterrupted one ends."""
+    from bench_mujoco import discover
+
+    whole = tmp_path / "whole"
+    _toy(whole, *LEARNED_TOY)
+    space = json.loads((whole / "space.json").read_text())
+    assert space["kind"] == "learned" and space["dim"] == 3 * (3 * 9 + 1) + 1 + 2 + 2  # g: one skip, psi and phi^-1: two
+    found = json.loads((whole / "objective.json").read_text())["objective"]["params"]
+    g_scale = found["g"]["learned"]["input"]["scale"]
+    assert found["g"]["learned"]["input"]["shift"] == 0.0 and g_scale > 10  # margins of 40-step trajectories
+    assert found["psi"]["learned"]["input"]["scale"] > 10
+    members = [json.loads((whole / "search" / "members" / f"gen_{g:04d}.json").read_text()) for g in (0, 1)]
+    assert members[0]["agents_per_member"] == 2 and len(members[0]["fitness"]) == 4
+    assert members[0]["eval_seed"] == members[1]["eval_seed"]  # the same starts in every generation
+
+    def killed(*args):
+        raise KeyboardInterrupt
+
+    out = tmp_path / "resumed"
+    monkeypatch.setattr(discover, "plot_fitness_safe", killed)
+    with pytest.raises(KeyboardInterrupt):
+        _toy(out, *LEARNED_TOY)
+    monkeypatch.undo()
+    _toy(out, *LEARNED_TOY)
+    strip = lambda d: [{k: v for k, v in json.loads(x).items() if k != "wall_s"}  # noqa: E731
+                       for x in (d / "search" / "generations.jsonl").read_text().splitlines()]
+    assert strip(out) == strip(whole)
+    assert json.loads((out / "objective.json").read_text()) == json.loads((whole / "objective.json").read_text())
+
+
+def test_member_keys_for_several_agents_and_common_seeds():
+    import jax
+
+    from bench_mujoco import discover
+
+    keys = np.asarray(jax.random.key_data(jax.random.split(jax.random.key(0), 2)), np.uint32)
+    pairs = np.concatenate([keys, keys])  # antithetic partners (i, i + 2) share a key
+    assert discover.agent_keys(pairs, 1) is pairs
+    three = discover.agent_keys(pairs, 3)
+    assert three.shape == (12, 2) and len({tuple(k) for k in three}) == 6  # each member's agents differ
+    np.testing.assert_array_equal(three[:6], three[6:])  # partners' agents share theirs
+    r = load(TOY, ["fitness.common_seeds=true"], kind="discover")
+    k1, s1 = discover.common_keys(r, 4)
+    k2, s2 = discover.common_keys(r, 4)
+    np.testing.assert_array_equal(k1, k2)
+    assert s1 == s2 and len({tuple(k) for k in k1}) == 1  # every member, every generation: one key
+    assert discover.common_keys(load(TOY, ["seed=5"], kind="discover"), 4)[1] != s1
 
 
 @pytest.mark.slow
