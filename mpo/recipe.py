@@ -327,6 +327,9 @@ def build(schema, data, source: str, where: str = ""):
     for name, f in fields.items():
         if name in data:
             kwargs[name] = _check(hints[name], data[name], f"{prefix}{name}", source)
+            if (name == "seed" or name.endswith("_seed")) and isinstance(kwargs[name], int) and kwargs[name] < 0:
+                raise fail(source, f"{prefix}{name}", f"expected an integer >= 0, got {kwargs[name]} (seeds seed "
+                                                      "NumPy's and JAX's generators, which take none below 0)")
         elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
             raise ConfigError(f"{source}: {prefix}{name}: required key is missing ({_type_name(hints[name])})")
     try:
@@ -404,6 +407,27 @@ def check_folder_name(value: str, source: str, where: str) -> str:
         raise fail(source, where, f"{value!r}: use letters, digits, '_', '.' and '-' only, starting with a letter "
                                   "or digit (it names a folder)")
     return value
+
+
+def label_folder(label: str) -> str:
+    """The folder a table row's label names: anything but letters, digits, '_', '.', '-' as '-', without
+    leading or trailing '-' and '.' (so no label names '.', '..' or a hidden folder)."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-.")
+
+
+def check_label_folders(labels, source: str, where, folder=label_folder) -> None:
+    """Refuse row labels whose folder (``folder(label)``) is empty of letters and digits, or that two labels
+    share; ``where(i)`` is the i-th label's key path."""
+    seen = {}
+    for i, label in enumerate(labels):
+        f = folder(label)
+        if not re.search(r"[A-Za-z0-9]", f):
+            raise fail(source, where(i), f"{label!r}: a label needs a letter or digit (it names the row's cell "
+                                         "folder), e.g. 'DPO' or 'TA-MPO (t^2)'")
+        if f in seen:
+            raise fail(source, where(i), f"{label!r} and {labels[seen[f]]!r} both name the cell folder {f!r}; make "
+                                         "the labels differ in letters or digits")
+        seen[f] = i
 
 
 def find_path(p: str, source: str, also=()) -> Path | None:

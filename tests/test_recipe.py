@@ -40,6 +40,7 @@ def test_build_and_round_trip():
     ({**GOOD, "stages": [{"name": "sft", "learnig_rate": 1.0}]}, "stages.0.learnig_rate: unknown key. Did you mean 'learning_rate'?"),
     ({**GOOD, "seed": "3"}, "seed: expected an integer, got '3'"),
     ({**GOOD, "seed": True}, "seed: expected an integer"),
+    ({**GOOD, "seed": -1}, "r.yaml: seed: expected an integer >= 0, got -1"),
     ({**GOOD, "kind": "toyy"}, "kind: expected one of 'toy', got 'toyy'. Did you mean 'toy'?"),
     ({**GOOD, "stages": {"name": "x"}}, "stages: expected a list of a mapping (Stage)"),
     ({"seed": 1}, "kind: required key is missing"),
@@ -73,3 +74,19 @@ def test_duplicate_keys_are_an_error(tmp_path):
         read_yaml(p)
     p.write_text("a: {b: 1, c: 2}\nd: 1e-3\n")
     assert read_yaml(p) == {"a": {"b": 1, "c": 2}, "d": 0.001}
+
+
+@pytest.mark.parametrize("recipe,key", [
+    ("recipes/mujoco/quickstart.yaml", "seed"), ("recipes/mujoco/quickstart.yaml", "dataset.seed"),
+    ("recipes/discover/toy.yaml", "comparison.seed"), ("recipes/rl/ampo_smoke.yaml", "seed"), ("recipes/llm/smollm2/dpo.yaml", "seed"),
+])
+def test_a_negative_seed_in_a_shipped_recipe_exits_2_naming_the_key(recipe, key, capsys):
+    """What a user typing seed=-1 meets in every front end: exit 2 and the key, never a traceback."""
+    from pathlib import Path
+
+    from mpo.cli import main
+
+    root = Path(__file__).resolve().parents[1]
+    assert main(["validate", str(root / recipe), "--set", f"{key}=-1"]) == 2
+    out = capsys.readouterr()
+    assert f"{Path(recipe).name}: {key}: expected an integer >= 0, got -1" in out.out + out.err
