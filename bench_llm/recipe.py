@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from typing import Literal, Mapping
 
 from mpo.errors import ConfigError
-from mpo.recipe import build, check_folder_name, default_name, fail, find_path, load
+from mpo.recipe import build, check_folder_name, check_label_folders, default_name, fail, find_path, label_folder, load
 
 from .model import ModelShape
 from .task import KINDS
@@ -179,6 +179,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMBenchRecipe:
             raise fail(source, f"objectives.{i}", f"two rows are labelled {label!r}; set label: on one of them")
         labels.append(label)
         row.label = label
+    check_label_folders(labels, source, lambda i: f"objectives.{i}.label", lambda x: label_folder(x).lower())
     return r
 
 

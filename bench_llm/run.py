@@ -29,12 +29,11 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import time
 from pathlib import Path
 
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml
+from mpo.recipe import dump_yaml, label_folder
 from mpo.run_folder import RunFolder, is_done, write_json_atomic
 
 from .build import build, distinct_instructions, outputs, setting_rows, write_jsonl
@@ -45,7 +44,8 @@ __all__ = ["run", "load_recipe"]
 
 
 def _slug(label: str) -> str:
-    return re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-").lower() or "row"
+    """A row's cell folder (validated by ``bench_llm.recipe``: a letter or digit, no two rows alike)."""
+    return label_folder(label).lower()
 
 
 def _quiet_libraries() -> None:

@@ -174,10 +174,7 @@ def find_path(p: str, source: str) -> Path | None:
     return core.find_path(p, source, also=(EXPERTS_DIR,))
 
 
-def objective_folder(label: str) -> str:
-    """The cell folder of a table row: its label with anything but letters, digits, '_', '.', '-' as '-'."""
-    s = re.sub(r"[^A-Za-z0-9_.-]+", "-", label).strip("-")
-    return s or "objective"
+objective_folder = core.label_folder  # a row's cell folder
 
 
 def _objective(spec: RowSpec, setting: str, source: str, where: str) -> "mpo.Objective":
@@ -247,13 +244,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
         for i, n in enumerate(names):
             if names.index(n) != i:
                 raise fail(source, f"{what}s.{i}.{key}", f"{n!r} is used twice; {what} {key}s must differ")
-    folders = {}
-    for i, o in enumerate(r.objectives):
-        f = objective_folder(o.label)
-        if f in folders:
-            raise fail(source, f"objectives.{i}.label", f"{o.label!r} and {r.objectives[folders[f]].label!r} both "
-                                                         f"name the cell folder {f!r}; make the labels differ in letters or digits")
-        folders[f] = i
+    core.check_label_folders([o.label for o in r.objectives], source, lambda i: f"objectives.{i}.label")
     setting_names = [s.name for s in r.settings]
     if r.dataset.rows < r.training.minibatch_size:
         raise fail(source, "dataset.rows", f"{r.dataset.rows} rows is fewer than one minibatch "

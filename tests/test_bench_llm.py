@@ -165,6 +165,8 @@ def test_shipped_recipes_validate():
     ("settings.1.flip=null", "flip: a noisy setting needs flip"),
     ("generators.recipe=../llm/synthetic/dpo.yaml", "generators.recipe: a generator is trained from scratch"),
     ("objectives.1.recipe=../llm/synthetic/sft.yaml", "two rows are labelled 'SFT'"),
+    ("objectives.0.label=..", "objectives.0.label: '..': a label needs a letter or digit"),
+    ("objectives.1.label='SFT !'", "objectives.1.label: 'SFT !' and 'SFT' both name the cell folder 'sft'"),
     ("objectives.0.overrides=[stages.0.learnig_rate=1]", "learnig_rate"),
     ("objectives.0.recipe=nowhere.yaml", "no such recipe file"),
     ("seeds=0", "seeds: expected a positive integer"),

@@ -87,6 +87,8 @@ ERRORS = [
     ("settings.1.name", "a/b", ["settings.1: name:", "names a folder"]),
     ("settings", [], ["r.yaml: settings: expected at least one setting"]),
     ("objectives.2.label", "DPO", ["objectives.2.label:", "'DPO' is used twice"]),
+    ("objectives.2.label", "..", ["r.yaml: objectives.2.label: '..': a label needs a letter or digit"]),
+    ("objectives.2.label", " (*) ", ["objectives.2.label:", "names the row's cell folder"]),
     ("objectives.1.name", "dpoo", ["objectives.1.name:", "unknown objective 'dpoo'", "Did you mean 'dpo'?"]),
     ("objectives.1.params", {"betta": 0.1}, ["objectives.1.params:", "no hyper-parameter 'betta'",
                                              "Did you mean 'beta'?"]),
