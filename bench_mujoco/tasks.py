@@ -256,8 +256,36 @@ def get_task(name: str | Task, **overrides: Any) -> Task:
             if k not in fields:
                 raise ConfigError(f"task {task.name!r} has no parameter {k!r}: its parameters are "
                                   f"{', '.join(sorted(fields))}.{nearest(k, fields)}")
-        task = dataclasses.replace(task, **overrides)
+        task = dataclasses.replace(task, **{k: _task_value(task, k, v) for k, v in overrides.items()})
     return task
+
+
+def _task_value(task: Task, key: str, value: Any) -> Any:
+    """``value`` for the task parameter ``key``, of the kind its default is (a number given as text, a
+    truth value for a number, a list of the wrong length: a ConfigError naming the parameter)."""
+    current = getattr(task, key)
+
+    def kind_of(cur, v):
+        if isinstance(cur, bool):
+            return v if isinstance(v, bool) else None
+        if isinstance(cur, (int, float)):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(cur, int) and isinstance(v, float)):
+                return None
+            return type(cur)(v)
+        if isinstance(cur, str):
+            return v if isinstance(v, str) else None
+        if isinstance(cur, tuple):
+            if not isinstance(v, (list, tuple)) or len(v) != len(cur):
+                return None
+            items = [kind_of(c, x) for c, x in zip(cur, v)]
+            return None if any(x is None for x in items) else tuple(items)
+        return v
+
+    out = kind_of(current, value)
+    if out is None:
+        raise ConfigError(f"task {task.name!r}, parameter {key!r}: expected a value like its default "
+                          f"{_json_safe(current)!r}, got {value!r} (numbers unquoted, e.g. {key}: {_json_safe(current)})")
+    return out
 
 
 def _json_safe(v):

@@ -21,6 +21,42 @@ def test_registry_and_errors():
     assert get_task("tla").leg_penalty > 0 and get_task("ant").leg_penalty == 0
 
 
+@pytest.mark.parametrize("key, value, match", [
+    ("leg_penalty", "4", r"task 'tla', parameter 'leg_penalty': expected a value like its default .*got '4' "
+                         r"\(numbers unquoted"),
+    ("leg_penalty", True, r"parameter 'leg_penalty'.*got True"),
+    ("frame_skip", 2.5, r"parameter 'frame_skip'.*got 2.5"),
+    ("healthy_z_range", [0.2], r"parameter 'healthy_z_range'.*got \[0.2\]"),
+    ("healthy_z_range", [0.2, "1"], r"parameter 'healthy_z_range'"),
+    ("reset_qvel_noise", 1, r"parameter 'reset_qvel_noise'"),
+])
+def test_task_parameters_of_the_wrong_kind_are_refused(key, value, match):
+    from bench_mujoco.tasks import get_task
+    from mpo.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=match):
+        get_task("tla", **{key: value})
+
+
+def test_task_parameters_take_their_default_kind():
+    from bench_mujoco.tasks import get_task
+
+    t = get_task("tla", leg_penalty=4, healthy_z_range=[0.3, 1.0], frame_skip=5)
+    assert t.leg_penalty == 4.0 and isinstance(t.leg_penalty, float)
+    assert t.healthy_z_range == (0.3, 1.0) and t.frame_skip == 5
+
+
+def test_a_task_parameter_given_as_text_in_a_recipe_exits_2(capsys):
+    from pathlib import Path
+
+    from mpo.cli import main
+
+    quick = Path(__file__).resolve().parents[1] / "recipes" / "mujoco" / "quickstart.yaml"
+    assert main(["validate", str(quick), "--set", 'task_params={leg_penalty: "4"}']) == 2
+    out = capsys.readouterr()
+    assert "quickstart.yaml: task_params: task 'tla', parameter 'leg_penalty'" in out.out + out.err
+
+
 def test_task_round_trips_through_dict():
     from bench_mujoco.tasks import get_task, task_from_dict
 
