@@ -359,6 +359,9 @@ class Objective:
     def __post_init__(self):
         if self.name not in SPECS:
             raise ConfigError(f"unknown objective {self.name!r}; known: {', '.join(SPECS)}.{nearest(self.name, SPECS)}")
+        if not isinstance(self.params, Mapping):
+            raise ConfigError(f"objective {self.name!r}: params must be a mapping of hyper-parameter names to values "
+                              f"(e.g. {{'beta': 0.1}}), got {self.params!r}")
         object.__setattr__(self, "params", _resolve(SPECS[self.name], self.params))
 
     @property
@@ -463,7 +466,8 @@ def objective_from_dict(d: Mapping) -> Objective:
     extra = set(d) - {"name", "params"}
     if extra:
         raise ConfigError(f"objective dict has unknown key {sorted(extra)[0]!r}; expected 'name' and 'params'")
-    return Objective(d["name"], dict(d.get("params") or {}))
+    params = d.get("params")
+    return Objective(d["name"], {} if params is None else params)
 
 
 def list_objectives() -> list[str]:
