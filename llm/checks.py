@@ -124,3 +124,40 @@ def check_adapter_folder(path, what: str) -> Path:
         raise FileFormatError(f"{what}: {path}: no adapter_model.safetensors; pass a folder written by PEFT's "
                               f"save_pretrained")
     return p
+
+
+def unmatched_target_modules(module_names, target_modules) -> list[str]:
+    """The entries of a LoRA ``target_modules`` that no module name matches, as PEFT matches them: a list
+    entry matches a name equal to it or ending in ``.entry``; a string is a regular expression that must
+    match a whole name; "all-linear" matches by type, so it is never unmatched."""
+    import re
+
+    names = list(module_names)
+    if target_modules == "all-linear":
+        return []
+    if isinstance(target_modules, str):
+        return [] if any(re.fullmatch(target_modules, n) for n in names) else [target_modules]
+    return [t for t in target_modules if not any(n == t or n.endswith("." + t) for n in names)]
+
+
+def check_target_modules(model, target_modules, what: str) -> None:
+    """Every LoRA target names modules of ``model`` (PEFT refuses when none matches, with a traceback, and
+    ignores the entries that match nothing when others do: a typo trains silently without its layers)."""
+    import torch
+
+    names = [n for n, _ in model.named_modules()]
+    missing = unmatched_target_modules(names, target_modules)
+    if missing:
+        linear = sorted({n.rsplit(".", 1)[-1] for n, m in model.named_modules() if isinstance(m, torch.nn.Linear)})
+        raise ConfigError(f"{what}: {', '.join(map(repr, missing))} match{'es' if len(missing) == 1 else ''} no module "
+                          f"of the model; its linear layers are {', '.join(linear)} (or write all-linear)")
+
+
+def meta_model(folder: str, trust_remote_code: bool = False):
+    """The model of a local folder built on the meta device (no weights read, no memory): its module names."""
+    import torch
+    from transformers import AutoConfig, AutoModelForCausalLM
+
+    cfg = AutoConfig.from_pretrained(folder, trust_remote_code=trust_remote_code)
+    with torch.device("meta"):
+        return AutoModelForCausalLM.from_config(cfg, trust_remote_code=trust_remote_code)

@@ -35,7 +35,7 @@ from mpo.run_folder import (RunFolder, is_done, mark_done, mark_failed, read_don
                             write_text_atomic)
 
 from . import shipped
-from .checks import check_adapter_folder, check_model_source, check_tokenizer_source
+from .checks import check_adapter_folder, check_model_source, check_target_modules, check_tokenizer_source, meta_model
 from .recipe import CHAT_TEMPLATES, LLMRecipe, load_recipe, resolved
 
 log = logging.getLogger("llm")
@@ -227,6 +227,8 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         _replace_dir(tmp, tok_dir)
 
     model = load_model(r.model)
+    if r.peft is not None and r.model.adapter is None:
+        check_target_modules(model, r.peft.target_modules, "peft.target_modules")
     if r.model.adapter is not None:
         from peft import PeftModel
 
@@ -321,6 +323,11 @@ def preflight(r: LLMRecipe, source: str | None = None) -> None:
         check_tokenizer_source(r.tokenizer.name_or_path, f"{at}tokenizer.name_or_path")
     if r.model.adapter is not None:
         check_adapter_folder(r.model.adapter, f"{at}model.adapter")
+    if r.peft is not None and r.model.adapter is None and r.peft.target_modules != "all-linear":
+        folder = shipped.resolve(r.model.name_or_path)
+        if Path(folder).is_dir():  # a Hub id is checked once it has loaded (train)
+            check_target_modules(meta_model(folder, r.model.trust_remote_code), r.peft.target_modules,
+                                 f"{at}peft.target_modules")
     t = r.tokenizer.chat_template
     if t is not None and t != "model" and t not in CHAT_TEMPLATES and "{%" not in t and "{{" not in t:
         read_text(t, f"{at}tokenizer.chat_template")

@@ -126,6 +126,27 @@ def test_model_path_remote_code_and_pickled_adapter(work, tmp_path):
             model={"name_or_path": str(bin_model)})
 
 
+@pytest.mark.parametrize("targets, match", [
+    (["q_projj", "v_proj"], r"peft.target_modules: 'q_projj' matches no module of the model; its linear layers are "
+                            r".*q_proj.*v_proj"),  # a typo beside a real name: PEFT would train without it
+    (["attn"], r"'attn' matches no module"),  # none at all: PEFT's own traceback before
+    (r".*\.nothing", r"matches no module"),  # a regular expression
+])
+def test_lora_targets_that_match_no_module_are_refused(work, tmp_path, targets, match):
+    data = write_jsonl(tmp_path / "prefs.jsonl", work["rows"])
+    refused(work, tmp_path, data, ConfigError, match, peft={"target_modules": targets})
+
+
+def test_lora_target_matching_follows_peft():
+    from llm.checks import unmatched_target_modules
+
+    names = ["model.layers.0.self_attn.q_proj", "model.layers.0.mlp.up_proj", "lm_head"]
+    assert unmatched_target_modules(names, ["q_proj", "up_proj", "lm_head"]) == []
+    assert unmatched_target_modules(names, ["proj", "q_proj"]) == ["proj"]  # a suffix after a dot only
+    assert unmatched_target_modules(names, r".*\.(q|v)_proj") == []
+    assert unmatched_target_modules(names, "all-linear") == []
+
+
 def test_chat_template_file_must_be_readable(work, tmp_path):
     data = write_jsonl(tmp_path / "prefs.jsonl", work["rows"])
     (tmp_path / "t.jinja").mkdir()
