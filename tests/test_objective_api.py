@@ -220,3 +220,22 @@ def test_objective_files_with_non_finite_numbers_are_refused(tmp_path):
     (tmp_path / "latin1.json").write_bytes('{"format": "mpo-objective", "x": "caf\xe9"}'.encode("latin-1"))
     with pytest.raises(FileFormatError, match="not UTF-8"):
         mpo.load_objective(tmp_path / "latin1.json")
+
+
+@pytest.mark.parametrize("params", [[0.1], "beta=0.1", None, 3])
+def test_params_that_are_not_a_mapping_are_refused(params, tmp_path):
+    """Through the Python API and in an objective file: the fix, never a TypeError from dict()."""
+    import json
+
+    from mpo.errors import ConfigError, FileFormatError
+    from mpo.objectives import Objective
+
+    with pytest.raises(ConfigError, match=r"objective 'dpo': params must be a mapping .*e\.g\."):
+        Objective("dpo", params)
+    if params is None:  # a file's "params": null means no parameters
+        assert mpo.objective_from_dict({"name": "dpo", "params": None}).params["beta"] == 0.1
+        return
+    f = tmp_path / "o.json"
+    f.write_text(json.dumps({"format": "mpo-objective", "version": 1, "objective": {"name": "dpo", "params": params}}))
+    with pytest.raises(FileFormatError, match=rf"{f.name}: objective 'dpo': params must be a mapping"):
+        mpo.load_objective(f)
