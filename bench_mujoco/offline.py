@@ -34,7 +34,7 @@ import logging
 import os
 import platform
 import time
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
 import numpy as np
 
@@ -213,48 +213,85 @@ def pin_xla_cpu(isa: str = XLA_CPU_ISA, threads: int = XLA_CPU_THREADS) -> dict:
 
 _PINNED: dict | None = None
 
-_EPOCH_FNS: dict = {}
+class AgentState(NamedTuple):
+    """What each agent carries from one optimiser step to the next, stacked on a leading agent axis."""
+
+    train: Any  # the trained parameters (the MLP's kernels and biases), a dict of arrays
+    fixed: Any  # the parameters that stay (the observation normaliser)
+    opt_state: Any  # Adam's (clipped), fresh at each stage
+    key: Any  # the shuffling key, uint32 (2,)
 
 
-def epoch_fn_for(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                 with_reference: bool, space=None, objectives: tuple = ()) -> Callable:
-    """``make_epoch_fn``, cached: cells that share a stage (every SFT stage before a two-step
-    objective, whatever its length) or a program (``objectives``) reuse one compiled program instead
-    of compiling it again, and a search compiles its space's program once, not once per candidate."""
-    whats = objectives or (objective if space is None else space.base,)
-    key = (tuple(objective_key(w) for w in whats),
-           None if space is None else (space.kind, space.names), config,
-           dataclasses.replace(optimizer, learning_rate=None), n_rows, with_reference)  # the rate is traced
-    if key not in _EPOCH_FNS:
-        if len(_EPOCH_FNS) > 64:
-            _EPOCH_FNS.clear()
-        _EPOCH_FNS[key] = make_epoch_fn(objective, config, optimizer, n_rows, with_reference, space, objectives)
-    return _EPOCH_FNS[key]
+class StageInputs(NamedTuple):
+    """What a stage gives each of its agents every epoch (leading agent axis, or None)."""
+
+    ref: Any = None  # (N, 2) the pairs' log-likelihoods under the stage's reference, if its objective reads one
+    theta: Any = None  # (d,) the agent's point of a searched space (an ES member's objective)
 
 
-def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
-                  with_reference: bool, space=None, objectives: tuple = ()) -> Callable:
-    """``epoch(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta, which,
-    learning_rate) -> (train, opt_state, keys, metrics)`` for a stack of agents, jitted once.
+class EpochArgs(NamedTuple):
+    """What the whole stack shares in one epoch; traced, so stages of any length and rate share a program."""
 
-    ``epoch`` (the epoch's index in its stage), ``stage_steps`` (the stage's number of optimiser
-    steps, for ``progress``) and ``learning_rate`` (default ``optimizer.learning_rate``) are traced,
-    so stages of any length and rate share one program. With
-    ``objectives`` (pair objectives, ``one_program``) the loss is a ``lax.switch`` over them on the
-    traced index ``which``, one for the whole stack of agents, so only the chosen objective runs and
-    one program serves them all (``objective`` is then unused).
+    epoch: Any  # the epoch's index in its stage
+    stage_steps: Any  # the stage's optimiser steps (TA-MPO's progress runs from 0 to 1 over them)
+    which: Any  # the branch of a program that holds several pair objectives (``one_program``); 0 otherwise
+    learning_rate: Any
 
-    Every argument but ``data`` and ``epoch`` has a leading agent axis: trainable and fixed params,
-    optimiser state, shuffling keys, reference logps (A, N, 2) or None, and, with ``space``, each
-    agent's objective coordinates theta (A, d), so a whole ES population is one program (``theta`` is
-    None otherwise). Metrics per agent and step: loss, the pair's log-likelihoods, gradient norm."""
+
+@dataclasses.dataclass(frozen=True)
+class ProgramSpec:
+    """What an epoch program is compiled for. Equal specs share one compiled program: every SFT stage
+    before a two-step objective (whatever its length), the pair objectives of one ``one_program``, and a
+    search's every candidate and generation. The objects it is built from ride along, outside equality."""
+
+    objectives: tuple  # objective_key of each objective the program holds
+    space: tuple | None  # (kind, names) of a searched space
+    config: PolicyConfig
+    optimizer: OptimizerSettings  # learning_rate None: the rate is an argument (EpochArgs)
+    n_rows: int
+    with_reference: bool
+    objective: Any = dataclasses.field(default=None, compare=False)
+    program: tuple = dataclasses.field(default=(), compare=False)
+    search: Any = dataclasses.field(default=None, compare=False)
+
+    @classmethod
+    def of(cls, objective: mpo.Objective, config: PolicyConfig, optimizer: OptimizerSettings, n_rows: int,
+           with_reference: bool, space=None, objectives: tuple = ()) -> "ProgramSpec":
+        whats = objectives or (objective if space is None else space.base,)
+        return cls(tuple(objective_key(w) for w in whats), None if space is None else (space.kind, space.names),
+                   config, dataclasses.replace(optimizer, learning_rate=None), n_rows, with_reference,
+                   objective, tuple(objectives), space)
+
+
+class EpochProgram(NamedTuple):
+    """An optax-style pair for a stack of agents, both jitted: ``init(train, fixed, keys) -> AgentState``
+    (a fresh optimiser) and ``epoch(state, inputs, data, args) -> (state, metrics)``."""
+
+    init: Callable
+    epoch: Callable
+
+
+@functools.lru_cache(maxsize=64)
+def epoch_program(spec: ProgramSpec) -> EpochProgram:
+    """``make_epoch_program``, compiled once per spec (the 64 most recent are kept)."""
+    return make_epoch_program(spec)
+
+
+def make_epoch_program(spec: ProgramSpec) -> EpochProgram:
+    """The epoch of a stack of agents: ``jax.vmap`` over agents of a ``jax.lax.scan`` over one epoch's
+    minibatches, each agent with its own ``AgentState`` and ``StageInputs``; ``data`` and ``EpochArgs``
+    are shared. With ``spec.program`` (pair objectives, ``one_program``) the loss is a ``lax.switch``
+    over them on ``args.which``, one branch for the whole stack, so only the chosen objective runs;
+    with ``spec.search`` each agent's loss is ``space.at(inputs.theta)``, so a whole ES population is
+    one program. Metrics per agent and step: loss, the pair's log-likelihoods, accuracy, gradient norm."""
     import jax
     import jax.numpy as jnp
     import optax
 
+    objective, objectives, space, optimizer = spec.objective, spec.program, spec.search, spec.optimizer
     if any(o.chosen_only for o in objectives):
         raise ValueError("objectives: chosen-only objectives (SFT) keep a program of their own (one_program)")
-    mb = optimizer.minibatch_size
+    n_rows, mb = spec.n_rows, optimizer.minibatch_size
     steps = n_rows // mb
 
     def adam(learning_rate):  # Table 6's optimiser; the rate only scales updates, so init ignores it
@@ -270,14 +307,14 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
             kw.update(progress=jnp.full(lc.shape, progress, lc.dtype))
         return jnp.mean(obj(mpo.PairBatch(lc, lr, **kw)))
 
-    def loss_fn(train, fixed, data, idx, ref, progress, theta, which):
+    def loss_fn(train, fixed, data, idx, inputs: StageInputs, progress, which):
         params = {**train, **fixed}
         together = space is not None or bool(objectives) or not objective.chosen_only
-        lc, lr = _pair_logps(params, data, idx, config, together=together)
-        ref_rows = None if ref is None else ref[idx]
+        lc, lr = _pair_logps(params, data, idx, config=spec.config, together=together)
+        ref_rows = None if inputs.ref is None else inputs.ref[idx]
         len_rows = jnp.stack([data["len_c"][idx], data["len_r"][idx]]).astype(lc.dtype)
         if space is not None:
-            loss = pair_loss(space.at(theta), lc, lr, ref_rows, len_rows, progress)
+            loss = pair_loss(space.at(inputs.theta), lc, lr, ref_rows, len_rows, progress)
         elif objectives:
             branches = [functools.partial(pair_loss, o) for o in objectives]
             loss = jax.lax.switch(which, branches, lc, lr, ref_rows, len_rows, progress)
@@ -285,38 +322,35 @@ def make_epoch_fn(objective: mpo.Objective, config: PolicyConfig, optimizer: Opt
             loss = pair_loss(objective, lc, lr, ref_rows, len_rows, progress)
         return loss, (lc, lr)
 
-    def one_agent_epoch(train, fixed, opt_state, key, ref, theta, data, epoch, stage_steps, which, learning_rate):
-        opt = adam(learning_rate)
-        key, sub = jax.random.split(key)
+    def one_agent_epoch(state: AgentState, inputs: StageInputs, data, args: EpochArgs):
+        opt = adam(args.learning_rate)
+        key, sub = jax.random.split(state.key)
         order = jax.random.permutation(sub, n_rows)[: steps * mb].reshape(steps, mb)
 
         def step(carry, xs):
             train, opt_state = carry
             idx, i = xs
-            progress = jnp.minimum((epoch * steps + i) / jnp.maximum(stage_steps - 1, 1), 1.0)
-            (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, fixed, data, idx, ref, progress,
-                                                                                    theta, which)
+            progress = jnp.minimum((args.epoch * steps + i) / jnp.maximum(args.stage_steps - 1, 1), 1.0)
+            (loss, (lc, lr)), grads = jax.value_and_grad(loss_fn, has_aux=True)(train, state.fixed, data, idx, inputs,
+                                                                                    progress, args.which)
             updates, opt_state = opt.update(grads, opt_state, train)
             train = optax.apply_updates(train, updates)
             gnorm = optax.tree.norm(grads)
             return (train, opt_state), {"loss": loss, "logp_chosen": jnp.mean(lc), "logp_rejected": jnp.mean(lr),
                                         "accuracy": jnp.mean((lc > lr).astype(lc.dtype)), "grad_norm": gnorm}
 
-        (train, opt_state), metrics = jax.lax.scan(step, (train, opt_state), (order, jnp.arange(steps)))
-        return train, opt_state, key, metrics
+        (train, opt_state), metrics = jax.lax.scan(step, (state.train, state.opt_state), (order, jnp.arange(steps)))
+        return AgentState(train, state.fixed, opt_state, key), metrics
 
-    ref_axis = 0 if with_reference else None
-    theta_axis = 0 if space is not None else None
-    batched = jax.vmap(one_agent_epoch, in_axes=(0, 0, 0, 0, ref_axis, theta_axis, None, None, None, None, None))
+    per_agent = StageInputs(ref=0 if spec.with_reference else None, theta=0 if space is not None else None)
+    epoch = jax.jit(jax.vmap(one_agent_epoch, in_axes=(0, per_agent, None, None)))
+    init_opt = jax.vmap(adam(0.0).init)  # the rate only scales updates: init's state is the same for any
 
-    @jax.jit
-    def epoch_fn(train, fixed, opt_state, keys, ref, data, epoch, stage_steps, theta=None, which=0,
-                 learning_rate=optimizer.learning_rate):
-        return batched(train, fixed, opt_state, keys, ref, theta, data, epoch, stage_steps, which, learning_rate)
+    @jax.jit  # jitted: op by op it took most of a second
+    def init(train, fixed, keys) -> AgentState:
+        return AgentState(train, fixed, init_opt(train), keys)
 
-    epoch_fn.init_opt = jax.jit(jax.vmap(adam(optimizer.learning_rate).init))  # jitted: op by op it took most of a second
-    epoch_fn.steps = steps
-    return epoch_fn
+    return EpochProgram(init, epoch)
 
 
 def _stage_program(stage: Stage, where: str, si: int) -> tuple[tuple, int]:
@@ -342,22 +376,17 @@ def reference_logps(params_stack, data, config: PolicyConfig, chunk: int = 64):
     return jnp.concatenate(out, axis=1)
 
 
-_REFERENCE_CHUNK = None
-
-
+@functools.cache
 def _reference_chunk_fn():
     """One jitted program for ``reference_logps``'s chunks, compiled once per shape and config
     (a function jitted inside ``reference_logps`` compiled again for every stage of every cell)."""
-    global _REFERENCE_CHUNK
-    if _REFERENCE_CHUNK is None:
-        import jax
-        import jax.numpy as jnp
+    import jax
+    import jax.numpy as jnp
 
-        def one(params, data, idx, config):
-            return jnp.stack(_pair_logps(params, data, idx, config), -1)
+    def one(params, data, idx, config):
+        return jnp.stack(_pair_logps(params, data, idx, config), -1)
 
-        _REFERENCE_CHUNK = jax.jit(jax.vmap(one, in_axes=(0, None, None, None)), static_argnums=3)
-    return _REFERENCE_CHUNK
+    return jax.jit(jax.vmap(one, in_axes=(0, None, None, None)), static_argnums=3)
 
 
 def shard_agents(tree):
@@ -425,23 +454,24 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
         obj = stage.objective
         if stage.space is not None and theta is None:
             raise ValueError(f"{where}: stage {si} searches a space; pass theta (agents x {stage.space.dim})")
-        program, which = _stage_program(stage, where, si)
+        held, which = _stage_program(stage, where, si)
         ref = None
         if obj.needs_reference:
             # the SFT policy of the stage before, or the starting policy for a first stage
             ref_params = {**train, **fixed} if si > 0 else start_policy
             ref = reference_logps(ref_params, jdata, config)
-        elif any(o.needs_reference for o in program):  # the program reads a reference; this objective's branch does not
+        elif any(o.needs_reference for o in held):  # the program reads a reference; this objective's branch does not
             ref = jnp.zeros((n_agents, n_rows, 2), jnp.float32)
         steps_per_epoch = n_rows // optimizer.minibatch_size
         st_optimizer = optimizer if stage.learning_rate is None else dataclasses.replace(optimizer, learning_rate=stage.learning_rate)
-        epoch_fn = epoch_fn_for(obj, config, st_optimizer, n_rows, ref is not None, stage.space, program)
-        opt_state = epoch_fn.init_opt(train)
+        program = epoch_program(ProgramSpec.of(obj, config, st_optimizer, n_rows, ref is not None, stage.space, held))
+        state = program.init(train, fixed, keys)
+        inputs = StageInputs(ref, theta if stage.space is not None else None)
         rows = []
         for e in range(stage.epochs):
-            train, opt_state, keys, m = epoch_fn(train, fixed, opt_state, keys, ref, jdata, e,
-                                                 steps_per_epoch * stage.epochs, theta if stage.space is not None else None,
-                                                 which, st_optimizer.learning_rate)
+            state, m = program.epoch(state, inputs, jdata, EpochArgs(e, steps_per_epoch * stage.epochs, which,
+                                                                     st_optimizer.learning_rate))
+            train, keys = state.train, state.key
             m = {k: np.asarray(v) for k, v in m.items()}  # (A, steps)
             bad = ~np.isfinite(m["loss"]) | ~np.isfinite(m["grad_norm"])
             for a, s in np.argwhere(bad):

@@ -33,6 +33,7 @@ No pickle anywhere: ``brax.io.model.save_params`` pickles and is not used.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import math
@@ -152,9 +153,7 @@ def _scale_and_z(xp, loc, s, raw_action, min_std):
     return scale, (raw_action - loc) / scale
 
 
-_JAX_RULES = None
-
-
+@functools.cache
 def _jax_rules():
     """The dense layer, the swish and the Gaussian log-density for JAX, with their derivatives
     written out.
@@ -172,60 +171,56 @@ def _jax_rules():
     axes as they come, and XLA:CPU then copies each layer's cotangent transposed and runs a slower
     contraction: 23% of a pair epoch went to the five kernel gradients and their copies. Written
     this way the copies are gone and the trained weights are the same bits."""
-    global _JAX_RULES
-    if _JAX_RULES is None:
-        import functools
-        import types
+    import types
 
-        import jax
-        import jax.numpy as jnp
+    import jax
+    import jax.numpy as jnp
 
-        @jax.custom_jvp
-        def swish(x):
-            return _swish_value(jnp, x)
+    @jax.custom_jvp
+    def swish(x):
+        return _swish_value(jnp, x)
 
-        @swish.defjvp
-        def _swish_jvp(primals, tangents):
-            (x,), (dx,) = primals, tangents
-            sig = 0.5 * (1.0 + jnp.tanh(0.5 * x))
-            y = x * sig
-            return y, dx * (sig + y * (1.0 - sig))
+    @swish.defjvp
+    def _swish_jvp(primals, tangents):
+        (x,), (dx,) = primals, tangents
+        sig = 0.5 * (1.0 + jnp.tanh(0.5 * x))
+        y = x * sig
+        return y, dx * (sig + y * (1.0 - sig))
 
-        @functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
-        def normal_logpdf(out, raw_action, min_std):
-            a = raw_action.shape[-1]
-            return _normal_logpdf_value(jnp, out[..., :a], out[..., a:], raw_action, min_std)
+    @functools.partial(jax.custom_vjp, nondiff_argnums=(2,))
+    def normal_logpdf(out, raw_action, min_std):
+        a = raw_action.shape[-1]
+        return _normal_logpdf_value(jnp, out[..., :a], out[..., a:], raw_action, min_std)
 
-        def _fwd(out, raw_action, min_std):
-            a = raw_action.shape[-1]
-            loc, s = out[..., :a], out[..., a:]
-            scale, z = _scale_and_z(jnp, loc, s, raw_action, min_std)
-            return -0.5 * z * z - jnp.log(scale), (z / scale, (z * z - 1.0) / scale * jax.nn.sigmoid(s))
+    def _fwd(out, raw_action, min_std):
+        a = raw_action.shape[-1]
+        loc, s = out[..., :a], out[..., a:]
+        scale, z = _scale_and_z(jnp, loc, s, raw_action, min_std)
+        return -0.5 * z * z - jnp.log(scale), (z / scale, (z * z - 1.0) / scale * jax.nn.sigmoid(s))
 
-        def _bwd(min_std, residuals, g):
-            d_loc, d_s = residuals
-            return jnp.concatenate([g * d_loc, g * d_s], -1), -g * d_loc
+    def _bwd(min_std, residuals, g):
+        d_loc, d_s = residuals
+        return jnp.concatenate([g * d_loc, g * d_s], -1), -g * d_loc
 
-        normal_logpdf.defvjp(_fwd, _bwd)
+    normal_logpdf.defvjp(_fwd, _bwd)
 
-        @jax.custom_vjp
-        def dense(x, kernel, bias):
-            return _dense(x, kernel, bias)
+    @jax.custom_vjp
+    def dense(x, kernel, bias):
+        return _dense(x, kernel, bias)
 
-        def _dense_fwd(x, kernel, bias):
-            return _dense(x, kernel, bias), (x, kernel)
+    def _dense_fwd(x, kernel, bias):
+        return _dense(x, kernel, bias), (x, kernel)
 
-        def _dense_bwd(residuals, g):
-            x, kernel = residuals
-            rows_x = x.reshape(1, -1, x.shape[-1])  # (1, rows, in): the unit axis is what XLA:CPU needs
-            rows_g = g.reshape(1, -1, g.shape[-1])
-            d_kernel = jnp.einsum("crk,crj->ckj", rows_x, rows_g)[0]
-            return g @ kernel.T, d_kernel, rows_g.sum((0, 1))
+    def _dense_bwd(residuals, g):
+        x, kernel = residuals
+        rows_x = x.reshape(1, -1, x.shape[-1])  # (1, rows, in): the unit axis is what XLA:CPU needs
+        rows_g = g.reshape(1, -1, g.shape[-1])
+        d_kernel = jnp.einsum("crk,crj->ckj", rows_x, rows_g)[0]
+        return g @ kernel.T, d_kernel, rows_g.sum((0, 1))
 
-        dense.defvjp(_dense_fwd, _dense_bwd)
+    dense.defvjp(_dense_fwd, _dense_bwd)
 
-        _JAX_RULES = types.SimpleNamespace(dense=dense, swish=swish, normal_logpdf=normal_logpdf)
-    return _JAX_RULES
+    return types.SimpleNamespace(dense=dense, swish=swish, normal_logpdf=normal_logpdf)
 
 
 # -- the same network, bit-reproducible on every machine (numpy, float64) --------------------------------

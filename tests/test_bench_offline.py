@@ -195,9 +195,9 @@ def test_one_program_for_the_pair_objectives_trains_each_as_its_own_program_woul
 
     own = {o.name: offline.train_agents(data, plan(o, False), config, init, settings, seed=1) for o in objectives}
     compiled = []
-    real = offline.make_epoch_fn
-    monkeypatch.setattr(offline, "make_epoch_fn", lambda *a, **k: compiled.append(a[0].name) or real(*a, **k))
-    offline._EPOCH_FNS.clear()
+    real = offline.make_epoch_program
+    monkeypatch.setattr(offline, "make_epoch_program", lambda spec: compiled.append(spec.objective.name) or real(spec))
+    offline.epoch_program.cache_clear()
     for o in objectives:
         params, metrics = offline.train_agents(data, plan(o, True), config, init, settings, seed=1)
         for k in params:

@@ -208,9 +208,11 @@ def test_training_program_has_no_run_time_dispatched_library_kernels():
     data.update(len_c=jnp.full(4, 1000, jnp.int32), len_r=jnp.full(4, 900, jnp.int32))
     train, fixed = offline.split_params({k: jnp.asarray(v) for k, v in
                                          offline.initial_params(config, 2, init_params(config, seed=1), 0).items()})
-    fn = offline.make_epoch_fn(mpo.objective("cpo"), config, offline.OptimizerSettings(), 4, False)
-    text = fn.lower(train, fixed, fn.init_opt(train), jax.random.split(jax.random.PRNGKey(0), 2), None, data, 0,
-                    2).compile().as_text()
+    program = offline.make_epoch_program(offline.ProgramSpec.of(mpo.objective("cpo"), config,
+                                                                offline.OptimizerSettings(), 4, False))
+    state = program.init(train, fixed, jax.random.split(jax.random.PRNGKey(0), 2))
+    args = offline.EpochArgs(0, 2, 0, offline.OptimizerSettings().learning_rate)
+    text = program.epoch.lower(state, offline.StageInputs(), data, args).compile().as_text()
     assert "__ynn_fusion" not in text and "xnn" not in text.lower()
 
 

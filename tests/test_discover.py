@@ -101,10 +101,10 @@ def test_population_trains_as_each_member_alone(tiny_data):
     thetas = np.stack([space.x0, space.x0 + [1.0, 2.0], space.x0 - [1.0, 0.5]]).astype(np.float32)
     keys = np.asarray([[0, 1], [0, 1], [5, 7]], np.uint32)
     init = offline.initial_params(config, 3, params, 0)
-    n_fns = len(offline._EPOCH_FNS)
+    n_fns = offline.epoch_program.cache_info().misses
     pop, metrics = offline.train_agents(data, [offline.Stage(space.base, 2, space=space)], config, init, keys=keys,
                                         theta=thetas)
-    assert len(offline._EPOCH_FNS) == n_fns + 1  # one compiled program for the whole population
+    assert offline.epoch_program.cache_info().misses == n_fns + 1  # one compiled program for the whole population
     assert metrics["stages"][0]["searched"]
     for i in range(3):
         alone, _ = offline.train_agents(data, [offline.Stage(space.objective(thetas[i]), 2)], config,
