@@ -97,6 +97,10 @@ def train_expert(task: str, out, seed: int = 0, ppo: PPOSettings | None = None,
     agent is trained this way from the original agent: the same starting point the thesis's TLA
     agents adapt from."""
     import numpy as np
+
+    from . import import_brax
+
+    import_brax()
     from brax.training.agents.ppo import train as brax_ppo
     from tqdm import tqdm
 

@@ -22,6 +22,10 @@ log = logging.getLogger("bench_mujoco.mjx_env")
 
 def _env_classes():
     import jax
+
+    from . import import_brax
+
+    import_brax()
     from brax.envs.ant import Ant
     from brax.envs.base import State
     from brax.envs.hopper import Hopper

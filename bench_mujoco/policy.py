@@ -517,6 +517,10 @@ def to_brax(params: Mapping[str, np.ndarray], config: PolicyConfig, value: Mappi
     while it trains; a warm start passes the steps the checkpoint was trained for, so that the first
     new batches refine the statistics instead of replacing them."""
     import jax.numpy as jnp
+
+    from . import import_brax
+
+    import_brax()
     from brax.training import types
     from brax.training.acme import running_statistics, specs
 

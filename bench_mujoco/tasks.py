@@ -324,6 +324,9 @@ def task_from_dict(d: Mapping) -> Task:
 
 @lru_cache(maxsize=None)
 def _load_brax_model(asset: str):
+    from . import import_brax
+
+    import_brax()
     from brax.io import mjcf  # brax's loader fuses bodies without joints: the model brax's envs use
 
     return mjcf.load_mjmodel(brax_asset(asset))

@@ -196,3 +196,15 @@ def test_task_definitions_are_strict_json_and_round_trip(name):
     t = get_task(name)
     text = json.dumps(t.to_dict(), allow_nan=False)
     assert task_from_dict(json.loads(text)) == t
+
+
+def test_loading_a_task_prints_nothing_about_warp():
+    """mujoco.mjx prints "Failed to import warp" (an optional GPU backend) when brax first imports it; a
+    newcomer reads that as an error, so the bench drops those lines (bench_mujoco.import_brax)."""
+    import subprocess
+    import sys
+
+    code = "from bench_mujoco.tasks import get_task; get_task('tla').mj_model(); print('loaded')"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.strip() == "loaded" and "warp" not in r.stderr.lower()
