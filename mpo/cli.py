@@ -2,7 +2,7 @@
 
     mpo objectives [--json]                         every objective, its hyper-parameters and defaults
     mpo plot-objective OBJ [key=value ...] [--out]  gradient landscape of a named or saved objective
-    mpo demo [--out DIR]                            the quick-start job (see README)
+    mpo demo [--out DIR]                            gradient landscapes of four objectives and the objective table
     mpo validate RECIPE...                          check recipes of any kind without running them
     mpo bench RECIPE [key=value ...]                a MuJoCo bench comparison (``mpo bench run``)
     mpo rl RECIPE [key=value ...]                   the RL companion's checks (``mpo.rl``)
@@ -184,7 +184,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--log", action="store_true", help="logarithmic colour scale")
     s.set_defaults(fn=cmd_plot_objective)
 
-    s = sub.add_parser("demo", help="the quick-start job: gradient landscapes of four objectives and the objective table")
+    s = sub.add_parser("demo", help="gradient landscapes of four objectives and the objective table (seconds; "
+                                      "the quick-start comparison is mpo bench)")
     s.add_argument("--out", default="runs/demo", help="output folder (default: runs/demo)")
     s.set_defaults(fn=cmd_demo)
 
@@ -211,6 +212,11 @@ def _command_modules_loaded():
     return out
 
 
+def own_loggers() -> list[str]:
+    """The core's logger and each installed front end's (the top-level package of its command module)."""
+    return sorted({"mpo", *(name.split(".")[0] for name in command_modules())})
+
+
 def expand_argv(argv: list[str]) -> list[str]:
     """Each command module's shorthand (``mpo bench RECIPE`` = ``mpo bench run RECIPE``)."""
     for module in _command_modules_loaded():
@@ -223,7 +229,7 @@ def main(argv=None) -> int:
     argv = expand_argv(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    for name in ("mpo", "bench_mujoco", "llm", "eval"):  # our own loggers; libraries stay at WARNING
+    for name in own_loggers():  # ours at INFO (DEBUG with -v); libraries stay at WARNING
         logging.getLogger(name).setLevel(logging.DEBUG if args.verbose else logging.INFO)
     try:
         return args.fn(args)

@@ -75,8 +75,11 @@ def test_core_imports_without_frameworks():
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stdout + r.stderr
 
 
+FRONT_ENDS = ("bench_mujoco", "bench_llm", "llm", "eval")
+
+
 def test_core_names_no_front_end():
-    """Nothing in mpo/ imports bench_mujoco, llm or eval (front ends register through entry points)."""
+    """Nothing in mpo/ imports a front end (they register through entry points)."""
     import ast
     from pathlib import Path
 
@@ -86,9 +89,9 @@ def test_core_names_no_front_end():
         for node in ast.walk(ast.parse(path.read_text())):
             names = ([a.name for a in node.names] if isinstance(node, ast.Import)
                      else [node.module or ""] if isinstance(node, ast.ImportFrom) and node.level == 0 else [])
-            offenders += [f"{path.relative_to(root)}: {n}" for n in names if n.split(".")[0] in ("bench_mujoco", "llm", "eval")]
+            offenders += [f"{path.relative_to(root)}: {n}" for n in names if n.split(".")[0] in FRONT_ENDS]
         text = path.read_text()
-        offenders += [f"{path.relative_to(root)}: names {m!r}" for m in ("bench_mujoco.", "llm.", "eval.")
+        offenders += [f"{path.relative_to(root)}: names {m!r}" for m in [f"{f}." for f in FRONT_ENDS]
                       if f'"{m}' in text or f"'{m}" in text]
     assert offenders == []
 
@@ -97,8 +100,23 @@ def test_front_ends_register_through_entry_points():
     from mpo.cli import command_modules
     from mpo.recipe import kinds
 
-    assert {"llm.cli", "eval.cli", "bench_mujoco.cli", "mpo.rl.cli"} <= set(command_modules())
-    assert {"llm", "mujoco", "rl"} <= set(kinds())
+    assert {"llm.cli", "eval.cli", "bench_mujoco.cli", "bench_llm.cli", "mpo.rl.cli"} <= set(command_modules())
+    assert {"llm", "mujoco", "rl", "llm_bench", "ifeval_bench"} <= set(kinds())
+
+
+def test_every_front_ends_messages_are_shown(capsys):
+    """INFO from each front end's own logger reaches the user (bench_llm's did not), libraries' do not."""
+    import logging
+
+    from mpo.cli import own_loggers
+
+    assert set(FRONT_ENDS) | {"mpo"} <= set(own_loggers())
+    from mpo.cli import main
+
+    main(["objectives"])  # sets the levels
+    for name in FRONT_ENDS:
+        assert logging.getLogger(f"{name}.anything").getEffectiveLevel() == logging.INFO, name
+    assert logging.getLogger("transformers").getEffectiveLevel() >= logging.WARNING
 
 
 @pytest.mark.parametrize("argv,message", [

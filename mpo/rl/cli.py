@@ -9,7 +9,9 @@ cmd_rl = recipe_command("mpo.rl.runner:load_recipe", "mpo.rl.recipe:resolved", "
 
 
 def register(sub) -> None:
-    s = sub.add_parser("rl", help="the RL companion (mpo/rl/): decentralized NPG checks from a kind: rl recipe",
+    s = sub.add_parser("rl", help="the RL companion (mpo/rl/): AMPO and policy mirror descent with general "
+                                  "mirror maps, their mirror-map searches, and the decentralized NPG checks, "
+                                  "from a kind: rl recipe",
                        description="mpo rl RECIPE runs the checks a kind: rl recipe names (docs/rl.md).")
     add_recipe_arguments(s, "an RL (kind: rl)", "network.kappa=0.2, checks.scaling=null")
     s.set_defaults(fn=cmd_rl)
