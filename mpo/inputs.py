@@ -6,7 +6,8 @@ the fix, before any work starts:
   generator names) is one plain path component, so nothing is written outside the output folder;
 - ``existing_file``, ``read_text``, ``check_utf8``: a file that must exist, be a file (not a folder)
   and be UTF-8 text;
-- ``check_range``: numbers inside their range.
+- ``check_range``: numbers inside their range;
+- ``first_non_finite``: where nested data (a recipe, an objective file) holds a NaN or an infinity.
 
 Imports only the standard library and ``mpo.errors``.
 """
@@ -17,6 +18,7 @@ import math
 import os
 import re
 from pathlib import Path
+from typing import Mapping
 
 from .errors import ConfigError, FileFormatError, InputError
 
@@ -113,3 +115,15 @@ def check_range(value, option: str, low=None, high=None, low_open: bool = False,
         hi = "" if high is None else f"{'<' if high_open else '<='} {high}"
         raise ConfigError(f"{option}: expected a finite number {' and '.join(x for x in (lo, hi) if x)}, got {value!r}")
     return value
+
+
+def first_non_finite(data, where: str = ""):
+    """The key path of the first NaN or infinite number in nested data, or None."""
+    if isinstance(data, float) and not math.isfinite(data):
+        return where or "recipe"
+    items = data.items() if isinstance(data, Mapping) else enumerate(data) if isinstance(data, list) else ()
+    for k, v in items:
+        found = first_non_finite(v, f"{where}.{k}" if where else str(k))
+        if found:
+            return found
+    return None

@@ -84,6 +84,13 @@ def logit_from_logp(xp, logp, squash: bool = False):
     return lp - l1mp
 
 
+def safe_log(xp, p):
+    """log p for p >= 0, with -inf exactly at p = 0 and a finite gradient everywhere (the double where:
+    the log never sees the 0, so its derivative is not inf times 0)."""
+    pos = p > 0
+    return xp.where(pos, xp.log(xp.where(pos, p, 1.0)), -float("inf"))
+
+
 def safe_exp(xp, x):
     """exp(x) with its argument capped at EXP_MAX, so float32 never overflows."""
     return xp.exp(xp.minimum(x, EXP_MAX))

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from .errors import ConfigError, FileFormatError
+from .inputs import first_non_finite
 from .objectives import Objective, objective_from_dict
 from .run_folder import write_json_atomic
 
@@ -46,7 +47,6 @@ def read_objective_file(path) -> dict:
         raise FileFormatError(f"{path}: objective file version {doc.get('version')!r}, this version reads {VERSION}")
     if "objective" not in doc:
         raise FileFormatError(f"{path}: missing the 'objective' entry")
-    from .recipe import first_non_finite
 
     bad = first_non_finite(doc["objective"], "objective")
     if bad:  # Python's json reads NaN and Infinity; an objective made of them would train to NaN

@@ -34,7 +34,6 @@ from __future__ import annotations
 import copy
 import dataclasses
 import importlib
-import math
 import re
 import types
 import typing
@@ -45,6 +44,8 @@ from typing import Any, Literal, Mapping
 import yaml
 
 from .errors import ConfigError, MPOError, nearest
+from .inputs import first_non_finite  # noqa: F401  (part of this module's API)
+from .yaml_text import yaml_load
 
 CORE_KINDS: dict[str, str] = {"rl": "mpo.rl.recipe:recipe_from_dict"}
 
@@ -62,44 +63,6 @@ def fail(source: str, where: str, message: str) -> ConfigError:
 
 
 # -- loading and overrides -----------------------------------------------------------------------------
-
-
-class _Loader(yaml.SafeLoader):
-    """Safe YAML that also reads 1e-6 and 5E+3 as numbers (PyYAML's YAML 1.1 reads them as strings)."""
-
-
-_Loader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    __import__("re").compile(
-        r"""^(?:[-+]?(?:[0-9][0-9_]*)\.[0-9_]*(?:[eE][-+]?[0-9]+)?
-        |[-+]?(?:[0-9][0-9_]*)(?:[eE][-+]?[0-9]+)
-        |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
-        |[-+]?\.(?:inf|Inf|INF)
-        |\.(?:nan|NaN|NAN))$""",
-        __import__("re").X,
-    ),
-    list("-+0123456789."),
-)
-
-
-def _no_duplicate_keys(loader, node, deep=False):
-    seen = set()
-    for key_node, _ in node.value:
-        key = loader.construct_object(key_node, deep=deep)
-        if key in seen:
-            raise yaml.constructor.ConstructorError(
-                None, None, f"key {key!r} appears twice in one mapping (the second would silently replace the "
-                            f"first); keep one", key_node.start_mark)
-        seen.add(key)
-    return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
-
-
-_Loader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
-                        lambda loader, node: _no_duplicate_keys(loader, node))
-
-
-def yaml_load(text: str):
-    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
 
 def read_yaml(path) -> dict:
@@ -291,18 +254,6 @@ def _check(tp, value, where: str, source: str):
     if isinstance(tp, type) and not isinstance(value, tp):
         raise fail()
     return value
-
-
-def first_non_finite(data, where: str = ""):
-    """The key path of the first NaN or infinite number in nested data, or None."""
-    if isinstance(data, float) and not math.isfinite(data):
-        return where or "recipe"
-    items = data.items() if isinstance(data, Mapping) else enumerate(data) if isinstance(data, list) else ()
-    for k, v in items:
-        found = first_non_finite(v, f"{where}.{k}" if where else str(k))
-        if found:
-            return found
-    return None
 
 
 def build(schema, data, source: str, where: str = ""):

@@ -33,6 +33,7 @@ from pathlib import Path
 from typing import Any, Iterator, Mapping
 
 from .errors import ConfigError
+from .yaml_text import yaml_load
 
 
 # -- atomic writes ------------------------------------------------------------------------------------
@@ -142,7 +143,6 @@ def differing_keys(old: Any, new: Any, where: str = "") -> list[str]:
 def check_same_recipe(run_dir, text: str) -> None:
     """Refuse a run folder whose ``resolved_recipe.yaml`` differs from ``text`` (the resolved recipe about to
     run), naming the key paths that differ."""
-    from .recipe import yaml_load
 
     prev = Path(run_dir) / "resolved_recipe.yaml"
     if prev.exists() and prev.read_text() != text:

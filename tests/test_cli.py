@@ -136,3 +136,30 @@ def test_out_of_range_options_exit_2(argv, message, capsys):
 def test_plot_range_must_be_increasing(capsys, tmp_path):
     assert main(["plot-objective", "dpo", "--range", "-8", "-14", "--out", str(tmp_path / "x.png")]) == 2
     assert "LO < HI" in capsys.readouterr().err
+
+
+def test_core_has_no_import_cycle():
+    """No module of mpo/ reaches itself through relative imports (module level or inside functions):
+    general helpers live below the modules that use them (mpo.inputs, mpo.yaml_text, mpo.numerics)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(mpo.__file__).parent
+    graph = {}
+    for path in root.rglob("*.py"):
+        parts = ("mpo", *path.relative_to(root).with_suffix("").parts)
+        deps = set()
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom) and node.level >= 1:
+                base = parts[: len(parts) - node.level]
+                deps.add(".".join(base) + (f".{node.module}" if node.module else ""))
+        graph[".".join(parts).removesuffix(".__init__")] = {d.removesuffix(".__init__") for d in deps}
+
+    def reach(a, seen):
+        for b in graph.get(a, ()):
+            if b not in seen:
+                seen.add(b)
+                reach(b, seen)
+        return seen
+
+    assert sorted(a for a in graph if a in reach(a, set())) == []

@@ -31,7 +31,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from ..errors import ConfigError
-from ..numerics import namespace
+from ..numerics import namespace, safe_log
 
 FORMAT = "mpo.rl.piecewise_linear/1"
 NAME = "piecewise_linear"
@@ -68,9 +68,7 @@ class PiecewiseLinearPotential(NamedTuple):
         return self.phi(z)
 
     def log_policy(self, z):
-        from .projections import _safe_log
-
-        return _safe_log(namespace(z, self.psi), self.phi(z))
+        return safe_log(namespace(z, self.psi), self.phi(z))
 
     def phi_inv(self, p):
         """phi_psi^-1(p) for p in [0, 1]: the knot abscissas interpolated linearly."""

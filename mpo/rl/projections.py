@@ -48,7 +48,7 @@ import numpy as np
 
 from ..errors import ConfigError, InputError, nearest
 from ..mirror_maps import MAPS, MirrorMap
-from ..numerics import namespace
+from ..numerics import namespace, safe_log
 
 # Names accepted besides ``mpo.mirror_maps.MAPS``'s: the RL chapters call ``log`` the negative entropy.
 ALIASES = {"negentropy": "log"}
@@ -68,12 +68,6 @@ class Projection(NamedTuple):
 # --------------------------------------------------------------------------------------------------
 # phi for each map of mpo.mirror_maps.MAPS (phi^-1 lives there)
 # --------------------------------------------------------------------------------------------------
-
-def _safe_log(xp, p):
-    """log p with -inf exactly at p = 0 and a finite gradient everywhere (double where)."""
-    pos = p > 0
-    return xp.where(pos, xp.log(xp.where(pos, p, 1.0)), -math.inf)
-
 
 def _logsigmoid(xp, z):
     """log sigmoid(z) = -log(1 + e^-z), exact for every z including -inf (numerics.logsigmoid builds
@@ -165,7 +159,7 @@ PHIS: dict[str, _PhiDef] = {
     # u = log(p + eps) + 1: phi = e^(z-1) - eps, omega = -eps; Algorithm 2 (L7587-7604)
     "eps_negentropy": _PhiDef(
         lambda xp, z, eps: xp.exp(z - 1.0) - eps,
-        lambda xp, z, eps: z - 1.0 if eps == 0.0 else _safe_log(xp, xp.maximum(xp.exp(z - 1.0) - eps, 0.0)),
+        lambda xp, z, eps: z - 1.0 if eps == 0.0 else safe_log(xp, xp.maximum(xp.exp(z - 1.0) - eps, 0.0)),
         lambda xp, p, eps: _xlogx(xp, p + eps),
         lambda p: -p["eps"], lambda p: 1.0 + math.log(p["eps"]) if p["eps"] > 0 else -math.inf,
         lambda p: "eps_negentropy"),
@@ -248,7 +242,7 @@ class OmegaPotential:
         xp = namespace(z)
         if self._def.log_policy is not None:
             return self._def.log_policy(xp, z, **self.params)
-        return _safe_log(xp, self.policy(z))
+        return safe_log(xp, self.policy(z))
 
     def phi_inv(self, p, log_p=None):
         """phi^-1(p) for p in [0, 1] (``grad h``), through ``mpo.mirror_maps.MAPS[name].u``.
@@ -256,8 +250,8 @@ class OmegaPotential:
         ``log_p`` may be passed where it is known more accurately than log(p) (a softmax's tiny
         probabilities)."""
         xp = namespace(p)
-        lp = _safe_log(xp, p) if log_p is None else log_p
-        l1mp = _safe_log(xp, 1.0 - p)
+        lp = safe_log(xp, p) if log_p is None else log_p
+        l1mp = safe_log(xp, 1.0 - p)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             u = MAPS[self.name].u(xp, lp, l1mp, **self.params)
         # p = 0 is phi^-1(0) by definition (the library's log-space forms give NaN or a capped value there)
@@ -376,7 +370,7 @@ def project_euclidean(x) -> Projection:
     xs = _sorted_desc(xp, x)
     lam = xp.min((1.0 - xp.cumulative_sum(xs, axis=-1)) / _count(xp, x), axis=-1, keepdims=True)
     pi = xp.maximum(x + lam, 0.0)
-    return Projection(pi, _safe_log(xp, pi), lam[..., 0])
+    return Projection(pi, safe_log(xp, pi), lam[..., 0])
 
 
 def project_eps_negentropy(x, eps: float) -> Projection:
