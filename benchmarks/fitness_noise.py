@@ -20,7 +20,10 @@ Printed (one JSON line; ``--out`` also writes it):
 * ``rank_agreement``: Spearman's correlation of the 2K members' fitnesses between two repeats (what a
   rank-shaped ES update sees), per-pair keys (today) against all members sharing one key (the
   ``fitness.common_seeds`` scheme);
-* seconds per agent trained and per episode evaluated, so each option's signal per second.
+* seconds per agent trained and per episode evaluated, so each option's signal per second;
+* ``gradient_field_change``: how much a perturbation changes what the inner loop is told, the
+  relative change |grad L(x0 + sigma eps) - grad L(x0)| / |grad L(x0)| of the objective's gradient in
+  the training pairs' log-likelihoods under the start (``--gradient-only`` prints just this, in seconds).
 
     python benchmarks/fitness_noise.py --recipe recipes/discover/tla_noisy03_cpu.yaml
     python benchmarks/fitness_noise.py --recipe recipes/discover/tla_1s_learned_noisy03_cpu.yaml -K 6 -S 3
@@ -56,6 +59,25 @@ def pair_snr(d: np.ndarray) -> dict:
     return {"noise_var": noise, "signal_var": signal, "snr": signal / noise if noise > 0 else float("inf")}
 
 
+def gradient_field_change(space, x0, sigma, logps, eps) -> list[float]:
+    """Per direction: the relative change of d loss / d (lw, ll) over the training pairs (float64)."""
+    import jax
+    import jax.numpy as jnp
+
+    import mpo
+
+    lw, ll = jnp.asarray(logps[:, 0], jnp.float64), jnp.asarray(logps[:, 1], jnp.float64)
+
+    def grad(theta):
+        obj = space.objective(np.asarray(theta, np.float64))
+        g = jax.grad(lambda a, b: jnp.sum(obj(mpo.PairBatch(logp_chosen=a, logp_rejected=b))), argnums=(0, 1))(lw, ll)
+        return np.concatenate([np.asarray(x) for x in g])
+
+    with jax.enable_x64(True):
+        g0 = grad(x0)
+        return [float(np.linalg.norm(grad(x0 + sigma * e) - g0) / np.linalg.norm(g0)) for e in eps]
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--recipe", default=str(ROOT / "recipes" / "discover" / "tla_noisy03_cpu.yaml"))
@@ -64,6 +86,7 @@ def main(argv=None) -> int:
     ap.add_argument("-E", "--episodes", type=int, default=None, help="episodes per evaluation (default: the recipe's)")
     ap.add_argument("--seed", type=int, default=12345, help="directions, keys and evaluation starts")
     ap.add_argument("--out", default=None, help="also write the JSON here")
+    ap.add_argument("--gradient-only", action="store_true", help="only the gradient field's change (no training)")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
 
@@ -81,6 +104,14 @@ def main(argv=None) -> int:
     x0, sigma = np.asarray(p.space.x0, np.float64), r.strategy.sigma
     rng = np.random.default_rng(args.seed)
     eps = rng.standard_normal((K, x0.shape[0]))
+    if p.space.kind == "learned" and p.space.base.needs_reference:
+        field_change = None  # 2S: the gradient depends on the reference, not known before the SFT stage
+    else:
+        field_change = gradient_field_change(p.space, x0, sigma, np.asarray(p.start_logps, np.float64), eps)
+    if args.gradient_only:
+        print(json.dumps({"recipe": args.recipe, "overrides": args.overrides, "space": p.space.describe(),
+                          "sigma": sigma, "gradient_field_change": field_change}))
+        return 0
     members = np.concatenate([x0 + sigma * eps, x0 - sigma * eps, x0[None]]).astype(np.float32)  # (2K + 1, d)
     M = members.shape[0]
 
@@ -152,7 +183,7 @@ def main(argv=None) -> int:
                   "snr": signal / noise if noise > 0 else None,
                   "predicted": [predicted(m, e) for m in (1, 2, 4) for e in sorted({E // 2 or 1, E, 2 * E, 5 * E})],
                   "direct_mean_of_repeats": direct},
-        "rank_agreement": rank,
+        "rank_agreement": rank, "gradient_field_change": field_change,
         "train_s_per_agent": round(train_per_agent, 3), "eval_s_per_episode": round(eval_per_episode, 4),
         "train_s": round(train_s, 1), "eval_s": round(eval_s, 1), "diverged": failed,
         "host": platform.node(), "processor": platform.processor() or platform.machine(),
