@@ -57,7 +57,8 @@ def test_wrong_kind_and_missing_file(tmp_path, capsys):
 
 
 def test_grid_and_edges_networks_validate(tmp_path):
-    from mpo.rl.runner import load_recipe, make_network
+    from mpo.rl.dnpg_run import make_network
+    from mpo.rl.runner import load_recipe
 
     r = load_recipe(SMOKE, ["network.graph=grid", "network.rows=2", "network.cols=2", "checks.scaling=null"])
     assert make_network(r.network).graph.name == "grid(2x2)"

@@ -1,5 +1,5 @@
 """Chapter 2's claims, measured. Each check is a function of a network and settings that returns plain
-data (JSON-ready); ``mpo.rl.runner`` writes it, tabulates it and plots it.
+data (JSON-ready); ``mpo.rl.dnpg_run`` writes it, tabulates it and plots it.
 
     decay(...)         Proposition 4.6: max |Q_k(s,a) - Q_k(s~,a~)| and |V_k(s) - V_k(s~)| over pairs equal on
                        N^r_k, against c psi^{r+1} and c' phi^{r+1} (exact, small K)
