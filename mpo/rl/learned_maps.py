@@ -53,7 +53,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..errors import ConfigError
-from .pmd_jax import evaluate, q_estimate, stack_mdps
+from .pmd_jax import pmd_iterations, stack_mdps
 from .tabular import TabularMDP
 
 HIDDEN = 12  # hidden units (the thesis: 126 units for phi^-1, L10478-10482)
@@ -192,18 +192,12 @@ def pmd_learned(theta, P, r, mu, gamma, etas, key=None, noise=0.0, n_iter: int =
 
     key = jax.random.key(0) if key is None else key
 
-    def step(carry, eta):
-        pi, y, key = carry
-        key, sub = jax.random.split(key)
-        V, Q = evaluate(P, r, gamma, pi)
-        Q = q_estimate(Q, sub, noise)
-        x = eta * (Q - jnp.max(Q, axis=-1, keepdims=True)) + y
+    def update(y, Q_hat, eta):
+        x = eta * (Q_hat - jnp.max(Q_hat, axis=-1, keepdims=True)) + y
         pi_new, lam = project(theta, x, lv, n_iter)
-        return (pi_new, jnp.maximum(x + lam[..., None], lv[0]), key), mu @ V
+        return pi_new, jnp.maximum(x + lam[..., None], lv[0])
 
-    (pi, _, _), values = jax.lax.scan(step, (pi0, y0, key), etas)
-    V, _ = evaluate(P, r, gamma, pi)
-    return jnp.concatenate([values, (mu @ V)[None]])
+    return pmd_iterations(P, r, mu, gamma, etas, pi0, y0, key, noise, update).value
 
 
 def _f64(a):

@@ -33,7 +33,7 @@ Cost per iteration: one dense S x S LU solve, (2/3) S^3 flops (1936 states: 4.8 
 from __future__ import annotations
 
 from functools import partial
-from typing import NamedTuple, Sequence
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -66,6 +66,28 @@ def q_estimate(Q, key, noise):
     return Q + noise * jax.random.uniform(key, Q.shape, dtype=Q.dtype, minval=-1.0, maxval=1.0)
 
 
+def pmd_iterations(P, r, mu, gamma, etas, pi0, y0, key, noise, update: Callable, keep_policies: bool = False) -> PMDRun:
+    """The PMD loop every tabular run shares, one ``jax.lax.scan`` over the step sizes: evaluate pi
+    exactly, draw Qhat (``q_estimate``), then ``update(y, Qhat, eta) -> (pi, y)`` (the mirror step and
+    its Bregman projection: a named potential's in ``pmd_scan``, a learned map's in
+    ``learned_maps.pmd_learned``). Traced code; the callers jit it."""
+
+    def step(carry, eta):
+        pi, y, key = carry
+        key, sub = jax.random.split(key)
+        V, Q = evaluate(P, r, gamma, pi)
+        Q_hat = q_estimate(Q, sub, noise)
+        pi_new, y_new = update(y, Q_hat, eta)
+        out = (mu @ V, jnp.max(jnp.abs(Q_hat - Q)), jnp.max(jnp.sum(jnp.abs(pi_new - pi), axis=-1)))
+        return (pi_new, y_new, key), out + ((pi,) if keep_policies else ())
+
+    (pi, _, _), outs = jax.lax.scan(step, (pi0, y0, key), etas)
+    V_final, _ = evaluate(P, r, gamma, pi)
+    value = jnp.concatenate([outs[0], (mu @ V_final)[None]])
+    policies = jnp.concatenate([outs[3], pi[None]]) if keep_policies else None
+    return PMDRun(value, outs[1], outs[2], pi, policies)
+
+
 @partial(jax.jit, static_argnames=("potential", "method", "n_iter", "keep_policies"))
 def pmd_scan(P, r, mu, gamma, etas, pi0, key, noise=0.0, *, potential, method: str = "auto",
              n_iter: int | None = None, keep_policies: bool = False) -> PMDRun:
@@ -76,22 +98,12 @@ def pmd_scan(P, r, mu, gamma, etas, pi0, key, noise=0.0, *, potential, method: s
     ``OmegaPotential`` or a name (not a dict). Compose with ``jax.vmap`` to batch over MDPs, keys
     or step sizes."""
     pot = as_potential(potential)
-    y0 = pot.phi_inv(pi0)
 
-    def step(carry, eta):
-        pi, y, key = carry
-        key, sub = jax.random.split(key)
-        V, Q = evaluate(P, r, gamma, pi)
-        Q_hat = q_estimate(Q, sub, noise)
+    def update(y, Q_hat, eta):
         pi_new, y_new, _ = pmd_step(y, Q_hat, eta, pot, method=method, n_iter=n_iter)
-        out = (mu @ V, jnp.max(jnp.abs(Q_hat - Q)), jnp.max(jnp.sum(jnp.abs(pi_new - pi), axis=-1)))
-        return (pi_new, y_new, key), out + ((pi,) if keep_policies else ())
+        return pi_new, y_new
 
-    (pi, _, _), outs = jax.lax.scan(step, (pi0, y0, key), etas)
-    V_final, _ = evaluate(P, r, gamma, pi)
-    value = jnp.concatenate([outs[0], (mu @ V_final)[None]])
-    policies = jnp.concatenate([outs[3], pi[None]]) if keep_policies else None
-    return PMDRun(value, outs[1], outs[2], pi, policies)
+    return pmd_iterations(P, r, mu, gamma, etas, pi0, pot.phi_inv(pi0), key, noise, update, keep_policies)
 
 
 def quasi_monotone_bound(run: PMDRun, gamma):
