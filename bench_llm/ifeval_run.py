@@ -36,7 +36,7 @@ from pathlib import Path
 
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, is_done, write_json_atomic, write_text_atomic
+from mpo.run_folder import RunFolder, is_done, write_json_atomic
 
 from .build import outputs, write_jsonl
 from .ifeval_build import build, model_identity, setting_rows

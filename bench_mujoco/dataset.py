@@ -21,14 +21,14 @@ versions: the same recipe and seed give the same bytes, on this machine and on o
 with AVX2 and FMA, the same glibc (MuJoCo calls its libm) and the same versions (docs/bench.md,
 "Reproducibility"). What makes that hold:
 
-* the policies run ``policy.forward_reproducible`` (IEEE basic operations in a fixed order), not BLAS
+* the policies run ``exact_math.forward_reproducible`` (IEEE basic operations in a fixed order), not BLAS
   and numpy's SIMD functions, whose last bits depend on the CPU and which MuJoCo's chaotic dynamics
   grow into different trajectories;
 * each trajectory draws its action noise from its own slot of one draw per step for all of the batch's
   environments, so a trajectory that ended differently elsewhere does not shift the others' noise;
 * ``mujoco.rollout`` steps each environment on one thread from its own state: the thread count
   (``nthread``) does not change a bit (tests/test_bench_reproducibility.py);
-* the judge uses ``policy.tanh_reproducible``.
+* the judge uses ``exact_math.tanh_reproducible``.
 
 Trajectories come from the native engine (``bench_mujoco.native``) with stochastic policies, so two
 trajectories from one start state differ.
@@ -129,7 +129,7 @@ def bradley_terry(returns: np.ndarray, temperature: float, rng: np.random.Genera
     """(chosen index (N,), P(first chosen) (N,)) for returns (N, 2) under a Bradley-Terry judge."""
     gap = returns[:, 0] - returns[:, 1]
     diff = gap / temperature if temperature > 0 else np.where(gap > 0, np.inf, np.where(gap < 0, -np.inf, 0.0))
-    from .policy import tanh_reproducible  # numpy's tanh differs in the last bit between CPUs
+    from .exact_math import tanh_reproducible  # numpy's tanh differs in the last bit between CPUs
 
     p_first = 0.5 * (1.0 + tanh_reproducible(0.5 * np.nan_to_num(diff, posinf=1e3, neginf=-1e3)))  # sigmoid
     p_first = np.where(returns[:, 0] == returns[:, 1], 0.5, p_first)
@@ -163,7 +163,7 @@ def generate_pool(task, good, bad, pool: str, rows: int, trajectory_length: int,
                   nthread: int | None = None, show_progress: bool = True) -> dict:
     """Roll the trajectories of a pool. ``good``/``bad``: (params, PolicyConfig) of the two agents."""
     from .native import NativeEngine, run_episodes
-    from .policy import NumpyPolicy
+    from .numpy_policies import NumpyPolicy
 
     ss = np.random.SeedSequence([seed, 0, 0 if pool == "base" else 1])
     start_ss, assign_ss, act_ss = ss.spawn(3)
@@ -206,7 +206,7 @@ def generate_pool(task, good, bad, pool: str, rows: int, trajectory_length: int,
 
 
 def load_agent(folder):
-    from .policy import load_checkpoint
+    from .checkpoint import load_checkpoint
 
     params, config, manifest = load_checkpoint(folder)
     return params, config, manifest

@@ -10,7 +10,8 @@ import numpy as np
 
 from mpo.run_folder import mean_se
 
-from .policy import NumpyPolicy, PolicyConfig, act
+from .numpy_policies import NumpyPolicy
+from .policy import PolicyConfig, act
 from .tasks import Task, get_task
 
 log = logging.getLogger("bench_mujoco.evaluate")
@@ -92,7 +93,7 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
     q, qd = np.tile(q0, (n_agents, 1)), np.tile(qd0, (n_agents, 1))
     if engine == "mujoco":
         from .native import NativeEngine, run_episodes
-        from .policy import StackedPolicy
+        from .numpy_policies import StackedPolicy
 
         with NativeEngine(task, nthread=nthread) as eng:
             pol = StackedPolicy(params, config, np.repeat(np.arange(n_agents), episodes), deterministic,

@@ -107,7 +107,8 @@ def train_expert(task: str, out, seed: int = 0, ppo: PPOSettings | None = None,
     from mpo.provenance import run_info
     from mpo.run_folder import write_json_atomic
 
-    from . import mjx_env, policy as pol
+    from . import brax_params, checkpoint, mjx_env
+    from .policy import PolicyConfig
 
     task_obj = get_task(task, **(task_overrides or {}))
     ppo = ppo or dataclasses.replace(DEFAULTS.get(task_obj.name, PPOSettings()))
@@ -117,17 +118,17 @@ def train_expert(task: str, out, seed: int = 0, ppo: PPOSettings | None = None,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = mjx_env.make_env(task_obj)
-    config = pol.PolicyConfig(obs_size=task_obj.obs_size, action_size=task_obj.action_size,
+    config = PolicyConfig(obs_size=task_obj.obs_size, action_size=task_obj.action_size,
                               normalize_observations=ppo.normalize_observations)
     restore = None
     init_info = None
     if init is not None:
-        ip, iconfig, iman = pol.load_checkpoint(init)
+        ip, iconfig, iman = checkpoint.load_checkpoint(init)
         if (iconfig.obs_size, iconfig.action_size) != (config.obs_size, config.action_size):
             raise ConfigError(f"--init {init}: its policy is for obs {iconfig.obs_size} / action "
                               f"{iconfig.action_size}, task {task_obj.name} needs {config.obs_size} / {config.action_size}")
-        ivalue = pol.load_value(init)
-        restore = pol.to_brax(ip, iconfig, ivalue, count=int(iman.get("steps") or 0))
+        ivalue = checkpoint.load_value(init)
+        restore = brax_params.to_brax(ip, iconfig, ivalue, count=int(iman.get("steps") or 0))
         if restore[2] is None:
             restore = (restore[0], restore[1])
         init_info = {"folder": str(init), "label": iman.get("label"), "steps": iman.get("steps"),
@@ -166,10 +167,10 @@ def train_expert(task: str, out, seed: int = 0, ppo: PPOSettings | None = None,
         state["steps"] = step
         if step == 0:
             return
-        p, v = pol.from_brax(params, config)
+        p, v = brax_params.from_brax(params, config)
         doc = manifest("training")
-        pol.save_checkpoint(out / "checkpoints" / f"step_{step:09d}", p, config, doc)
-        pol.save_checkpoint(out, p, config, doc, value=v)
+        checkpoint.save_checkpoint(out / "checkpoints" / f"step_{step:09d}", p, config, doc)
+        checkpoint.save_checkpoint(out, p, config, doc, value=v)
         state["checkpoints"] += 1
         state["final"] = p
         log.info("checkpoint at %d steps (%.0f s); last training return %s", step, time.time() - t0,
@@ -212,9 +213,9 @@ def evaluate_into_manifest(folder, episodes: int = 100, engines=("mujoco", "mjx"
     manifest (key ``returns``: task -> engine -> mode -> mean, se, n, mean_length)."""
     from mpo.run_folder import write_json_atomic
 
-    from . import evaluate, policy as pol
+    from . import checkpoint, evaluate
 
-    params, config, man = pol.load_checkpoint(folder)
+    params, config, man = checkpoint.load_checkpoint(folder)
     task_name = (man.get("task") or {}).get("name")
     tasks = tasks or RELATED.get(task_name, (task_name,))
     results: dict = dict(man.get("returns") or {})

@@ -54,7 +54,8 @@ def main(argv=None) -> int:
     from mujoco import rollout
 
     from bench_mujoco.native import NativeEngine
-    from bench_mujoco.policy import NumpyPolicy, PolicyConfig, init_params
+    from bench_mujoco.numpy_policies import NumpyPolicy
+    from bench_mujoco.policy import PolicyConfig, init_params
     from bench_mujoco.tasks import get_task
 
     task = get_task(args.task)

@@ -28,7 +28,8 @@ def _sigmoid64(x):
 @pytest.fixture(scope="module")
 def agents(tmp_path_factory):
     """(good, bad) checkpoint folders: a copy of the shipped original agent, and a random network."""
-    from bench_mujoco.policy import init_params, load_checkpoint, save_checkpoint
+    from bench_mujoco.checkpoint import load_checkpoint, save_checkpoint
+    from bench_mujoco.policy import init_params
 
     root = tmp_path_factory.mktemp("agents")
     good = root / "good"

@@ -4,7 +4,8 @@ import numpy as np
 
 from bench_mujoco.evaluate import evaluate_agents
 from bench_mujoco.native import NativeEngine, run_episodes
-from bench_mujoco.policy import NumpyPolicy, PolicyConfig, StackedPolicy, init_params
+from bench_mujoco.numpy_policies import NumpyPolicy, StackedPolicy
+from bench_mujoco.policy import PolicyConfig, init_params
 
 
 def _stack(agents):

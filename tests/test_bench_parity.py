@@ -264,17 +264,17 @@ def test_shipped_expert_returns_agree_across_engines(path):
         pytest.skip("no expert checkpoint shipped in bench_mujoco/experts/")
     import jax
 
-    from bench_mujoco import policy as pol
+    from bench_mujoco import checkpoint as ckpt, numpy_policies as npol
     from bench_mujoco.evaluate import jax_policy
     from bench_mujoco.mjx_env import make_env, rollout
     from bench_mujoco.native import NativeEngine, run_episodes
 
-    params, config, man = pol.load_checkpoint(path.parent)
+    params, config, man = ckpt.load_checkpoint(path.parent)
     task = man["task"]["name"]
     n = 16
     q0, qd0 = starts(task, n, seed=7)
     with NativeEngine(task) as eng:
-        nat = run_episodes(eng, pol.NumpyPolicy(params, config, deterministic=True), n,
+        nat = run_episodes(eng, npol.NumpyPolicy(params, config, deterministic=True), n,
                            np.random.default_rng(0), start=(q0, qd0))
     m = rollout(make_env(task), jax_policy(params, config, deterministic=True), jax.random.PRNGKey(0), n,
                 start=(q0.astype(np.float32), qd0.astype(np.float32)))

@@ -30,11 +30,11 @@ def test_numpy_policy_matches_brax_network():
     import jax
     import jax.numpy as jnp
 
-    from bench_mujoco import policy as pol
+    from bench_mujoco import policy as pol, brax_params as bp, numpy_policies as npol
 
     nets, params = _brax_networks()
     config = pol.PolicyConfig(obs_size=27, action_size=8)
-    p, v = pol.from_brax(params, config)
+    p, v = bp.from_brax(params, config)
     assert v and all(k.startswith("value/") for k in v)
     obs = np.random.default_rng(0).normal(size=(10, 27)).astype(np.float32)
     brax_logits = np.asarray(nets.policy_network.apply(params[0], params[1], jnp.asarray(obs)))
@@ -52,7 +52,7 @@ def test_numpy_policy_matches_brax_network():
 
     make_policy = ppo_networks.make_inference_fn(nets)
     a_brax, _ = make_policy(params, deterministic=True)(jnp.asarray(obs), jax.random.PRNGKey(0))
-    np.testing.assert_allclose(pol.NumpyPolicy(p, config, deterministic=True)(obs)[0], np.asarray(a_brax), atol=1e-5)
+    np.testing.assert_allclose(npol.NumpyPolicy(p, config, deterministic=True)(obs)[0], np.asarray(a_brax), atol=1e-5)
     # the JAX form used by the mjx engine is the same function
     from bench_mujoco.evaluate import jax_policy
 
@@ -61,12 +61,12 @@ def test_numpy_policy_matches_brax_network():
 
 
 def test_stochastic_actions_follow_tanh_normal():
-    from bench_mujoco import policy as pol
+    from bench_mujoco import policy as pol, numpy_policies as npol
 
     config = pol.PolicyConfig(obs_size=5, action_size=2)
     params = pol.init_params(config, seed=3)
     obs = np.zeros((20000, 5))
-    a, raw = pol.NumpyPolicy(params, config)(obs, np.random.default_rng(0))
+    a, raw = npol.NumpyPolicy(params, config)(obs, np.random.default_rng(0))
     loc, scale = pol.loc_scale(np, params, obs[:1], config)
     np.testing.assert_allclose(raw.mean(0), loc[0], atol=0.05)
     np.testing.assert_allclose(raw.std(0), scale[0], rtol=0.05)
@@ -90,7 +90,7 @@ def _log_prob_by_autodiff(jnp, params, obs, raw, config):
 
 def test_jax_log_prob_derivatives_match_autodiff_in_float64():
     """The dense layers', the swish's and the Gaussian head's hand-written derivatives
-    (policy._jax_rules) against autodiff of the same formula, in float64, for parameters,
+    (policy_jax.jax_rules) against autodiff of the same formula, in float64, for parameters,
     observations and stored actions, on rows and on a vmapped stack of (trajectory, step) rows."""
     jax = pytest.importorskip("jax")
     import jax.numpy as jnp
@@ -156,14 +156,14 @@ def test_jax_log_prob_value_is_the_numpy_formula_and_gradients_stay_finite():
 
 
 def test_checkpoint_round_trip_and_format_errors(tmp_path):
-    from bench_mujoco import policy as pol
+    from bench_mujoco import policy as pol, checkpoint as ckpt
 
     config = pol.PolicyConfig(obs_size=11, action_size=3)
     params = pol.init_params(config, seed=1)
-    folder = pol.save_checkpoint(tmp_path / "ck", params, config, {"task": {"name": "hopper"}, "steps": 7})
+    folder = ckpt.save_checkpoint(tmp_path / "ck", params, config, {"task": {"name": "hopper"}, "steps": 7})
     assert sorted(p.name for p in folder.iterdir()) == ["manifest.json", "policy.safetensors"]
-    p2, c2, man = pol.load_checkpoint(folder)
-    assert c2 == config and man["steps"] == 7 and man["format"] == pol.FORMAT
+    p2, c2, man = ckpt.load_checkpoint(folder)
+    assert c2 == config and man["steps"] == 7 and man["format"] == ckpt.FORMAT
     for k in params:
         np.testing.assert_array_equal(p2[k], params[k])
     assert (folder / "policy.safetensors").stat().st_size < 50_000  # small enough to commit
@@ -171,28 +171,28 @@ def test_checkpoint_round_trip_and_format_errors(tmp_path):
     raw = (folder / "policy.safetensors").read_bytes()
     n = int.from_bytes(raw[:8], "little")
     header = json.loads(raw[8:8 + n])
-    assert header["__metadata__"]["format"] == pol.FORMAT
+    assert header["__metadata__"]["format"] == ckpt.FORMAT
     assert b"\x80\x04" not in raw[:2]
 
     with pytest.raises(FileFormatError, match="no policy.safetensors"):
-        pol.load_checkpoint(tmp_path / "missing")
+        ckpt.load_checkpoint(tmp_path / "missing")
     bad = tmp_path / "bad"
     bad.mkdir()
     (bad / "policy.safetensors").write_bytes(b"not a safetensors file")
     with pytest.raises(FileFormatError, match="not a readable safetensors"):
-        pol.load_checkpoint(bad)
+        ckpt.load_checkpoint(bad)
     wrong = dict(params)
     wrong.pop("policy/hidden_4/bias")
     with pytest.raises(FileFormatError, match="missing"):
-        pol.save_checkpoint(tmp_path / "w", wrong, config)
+        ckpt.save_checkpoint(tmp_path / "w", wrong, config)
 
 
 def test_evaluate_into_manifest_native(tmp_path):
     pytest.importorskip("mujoco")
-    from bench_mujoco import experts, policy as pol
+    from bench_mujoco import checkpoint as ckpt, experts, policy as pol
 
     config = pol.PolicyConfig(obs_size=27, action_size=8)
-    folder = pol.save_checkpoint(tmp_path / "ck", pol.init_params(config), config, {"task": {"name": "tla"}})
+    folder = ckpt.save_checkpoint(tmp_path / "ck", pol.init_params(config), config, {"task": {"name": "tla"}})
     man = experts.evaluate_into_manifest(folder, episodes=4, engines=("mujoco",))
     ret = json.loads((folder / "manifest.json").read_text())["returns"]
     assert set(ret) == {"tla", "ant"}  # an agent of the TLA family is measured on both tasks

@@ -17,7 +17,8 @@ from mpo.recipe import dump_yaml
 
 @pytest.fixture(scope="module")
 def bad_agent(tmp_path_factory):
-    from bench_mujoco.policy import PolicyConfig, init_params, save_checkpoint
+    from bench_mujoco.checkpoint import save_checkpoint
+    from bench_mujoco.policy import PolicyConfig, init_params
 
     config = PolicyConfig(obs_size=27, action_size=8)
     return save_checkpoint(tmp_path_factory.mktemp("agents") / "bad", init_params(config, seed=3), config,

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench_mujoco import policy as pol
+from bench_mujoco import exact_math as exm, numpy_policies as npol, policy as pol
 
 ROOT = Path(__file__).resolve().parents[1]
 X86_AVX = platform.machine().lower() in ("x86_64", "amd64") and "avx" in (
@@ -41,13 +41,13 @@ def _run(code: str, env: dict | None = None, cpus: int | None = None) -> str:
 
 def test_reproducible_functions_match_numpy():
     x = np.concatenate([np.linspace(-60, 60, 100001), np.logspace(-300, 2, 500), -np.logspace(-300, 2, 500), [0.0]])
-    np.testing.assert_allclose(pol.tanh_reproducible(x), np.tanh(x), rtol=0, atol=4e-16)
-    np.testing.assert_allclose(pol.softplus_reproducible(x), np.logaddexp(x, 0.0), rtol=2e-15, atol=0)
-    np.testing.assert_allclose(pol.exp_reproducible(x), np.exp(x), rtol=2e-15, atol=0)
+    np.testing.assert_allclose(exm.tanh_reproducible(x), np.tanh(x), rtol=0, atol=4e-16)
+    np.testing.assert_allclose(exm.softplus_reproducible(x), np.logaddexp(x, 0.0), rtol=2e-15, atol=0)
+    np.testing.assert_allclose(exm.exp_reproducible(x), np.exp(x), rtol=2e-15, atol=0)
     y = np.concatenate([np.logspace(-300, 0, 2000), [0.0]])
-    np.testing.assert_allclose(pol.log1p_reproducible(y), np.log1p(y), rtol=2e-15, atol=0)
-    assert pol.exp_reproducible(np.array([-1e4]))[0] == 0.0 and np.isfinite(pol.exp_reproducible(np.array([1e4])))[0]
-    assert np.signbit(pol.tanh_reproducible(np.array([-0.0]))[0])
+    np.testing.assert_allclose(exm.log1p_reproducible(y), np.log1p(y), rtol=2e-15, atol=0)
+    assert exm.exp_reproducible(np.array([-1e4]))[0] == 0.0 and np.isfinite(exm.exp_reproducible(np.array([1e4])))[0]
+    assert np.signbit(exm.tanh_reproducible(np.array([-0.0]))[0])
 
 
 def test_forward_reproducible_is_the_network():
@@ -56,7 +56,7 @@ def test_forward_reproducible_is_the_network():
     rng = np.random.default_rng(0)
     obs, noise = 3 * rng.standard_normal((300, 27)), rng.standard_normal((300, 8))
     for nz in (None, noise):
-        a, raw = pol.forward_reproducible(params, obs, config, nz)
+        a, raw = exm.forward_reproducible(params, obs, config, nz)
         a_ref, raw_ref = pol.act(np, params, obs, config, nz)
         np.testing.assert_allclose(raw, raw_ref, rtol=0, atol=1e-13)
         np.testing.assert_allclose(a, a_ref, rtol=0, atol=1e-13)
@@ -65,12 +65,12 @@ def test_forward_reproducible_is_the_network():
 def test_stacked_policy_gives_each_agent_its_own_bits():
     config = pol.PolicyConfig(obs_size=11, action_size=3)
     agents = [pol.init_params(config, seed=s) for s in range(3)]
-    stacked = pol.StackedPolicy({k: np.stack([a[k] for a in agents]) for k in agents[0]}, config,
+    stacked = npol.StackedPolicy({k: np.stack([a[k] for a in agents]) for k in agents[0]}, config,
                                 np.array([0, 1, 2, 1, 0]), deterministic=True)
     obs = np.random.default_rng(0).standard_normal((5, 11))
     a, raw = stacked(obs, None, np.arange(5))
     for i, k in enumerate([0, 1, 2, 1, 0]):
-        ai, ri = pol.NumpyPolicy(agents[k], config, deterministic=True)(obs[i:i + 1])
+        ai, ri = npol.NumpyPolicy(agents[k], config, deterministic=True)(obs[i:i + 1])
         np.testing.assert_array_equal(a[i], ai[0])
         np.testing.assert_array_equal(raw[i], ri[0])
     a_sub, _ = stacked(obs[[3, 4]], None, np.array([3, 4]))  # a smaller live set: the cache follows it
@@ -79,7 +79,7 @@ def test_stacked_policy_gives_each_agent_its_own_bits():
 
 def test_numpy_policy_noise_of_an_env_does_not_depend_on_the_others():
     config = pol.PolicyConfig(obs_size=11, action_size=3)
-    policy = pol.NumpyPolicy(pol.init_params(config, seed=1), config, n_envs=4)
+    policy = npol.NumpyPolicy(pol.init_params(config, seed=1), config, n_envs=4)
     assert policy.indexed
     obs = np.zeros((4, 11))
     _, raw_all = policy(obs, np.random.default_rng(5), np.arange(4))
@@ -89,12 +89,12 @@ def test_numpy_policy_noise_of_an_env_does_not_depend_on_the_others():
 
 _FORWARD = """
 import hashlib, numpy as np
-from bench_mujoco import policy as pol
+from bench_mujoco import policy as pol, numpy_policies as npol
 config = pol.PolicyConfig(obs_size=27, action_size=8)
 p = {k: 2.0 * v.astype(np.float64) for k, v in pol.init_params(config, seed=4).items()}
 rng = np.random.default_rng(1)
 obs, noise = 3 * rng.standard_normal((2000, 27)), rng.standard_normal((2000, 8))
-new = np.concatenate(pol.NumpyPolicy(p, config)(obs, np.random.default_rng(2)), -1)  # what datasets run
+new = np.concatenate(npol.NumpyPolicy(p, config)(obs, np.random.default_rng(2)), -1)  # what datasets run
 old = np.concatenate(pol.act(np, p, obs, config, noise), -1)  # BLAS and numpy's SIMD tanh
 print(hashlib.sha256(new.tobytes()).hexdigest(), hashlib.sha256(old.tobytes()).hexdigest())
 """

@@ -56,7 +56,8 @@ def _recipe(root: Path) -> dict:
 
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
-    from bench_mujoco.policy import init_params, load_checkpoint, save_checkpoint
+    from bench_mujoco.checkpoint import load_checkpoint, save_checkpoint
+    from bench_mujoco.policy import init_params
 
     root = tmp_path_factory.mktemp("bench")
     shutil.copytree(EXPERT, root / "good")
