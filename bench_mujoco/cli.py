@@ -25,8 +25,8 @@ log = logging.getLogger("bench_mujoco.cli")
 
 
 def _pin_xla_cpu() -> None:
-    """XLA:CPU pinned to the host-independent settings before anything starts JAX (``offline.pin_xla_cpu``)."""
-    from .offline import pin_xla_cpu
+    """XLA:CPU pinned to the host-independent settings before anything starts JAX (``bench_mujoco.xla_cpu``)."""
+    from .xla_cpu import pin_xla_cpu
 
     pin_xla_cpu()
 

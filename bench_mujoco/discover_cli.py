@@ -11,7 +11,7 @@ def _start(args) -> None:
     """XLA:CPU pinned before JAX starts; with several processes, jax.distributed started."""
     from mpo.errors import ConfigError
 
-    from .offline import pin_xla_cpu
+    from .xla_cpu import pin_xla_cpu
 
     pin_xla_cpu()
     if args.coordinator and (args.num_processes is None or args.process_id is None):

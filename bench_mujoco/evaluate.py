@@ -54,9 +54,6 @@ def evaluate(params, config: PolicyConfig, task: str | Task, engine: str = "mujo
             res = run_episodes(eng, NumpyPolicy(params, config, deterministic, n_envs=episodes), episodes,
                                np.random.default_rng(seed), episode_length, show_progress=True)
     elif engine == "mjx":
-        from .offline import pin_xla_cpu
-
-        pin_xla_cpu()
         import jax
 
         from .mjx_env import make_env, rollout
@@ -101,9 +98,6 @@ def evaluate_agents(params, config: PolicyConfig, task: str | Task, episodes: in
             res = run_episodes(eng, pol, n, np.random.default_rng([seed, 8]), episode_length, start=(q, qd),
                                show_progress=show_progress)
     elif engine == "mjx":
-        from .offline import pin_xla_cpu
-
-        pin_xla_cpu()
         import jax
         import jax.numpy as jnp
 

@@ -21,9 +21,9 @@ or is set from the dataset's observations (random initialisation, Hopper).
 
 Reproducibility (docs/bench.md): XLA:CPU compiles for the host's instruction set and splits some
 sums over its thread pool, and both change the last bits of the trained weights, which evaluation's
-chaotic rollouts then grow into different returns. ``pin_xla_cpu`` (called by ``train_agents`` before
-JAX starts its CPU backend) fixes both where the user has not: code generation capped at AVX2 on
-x86-64, and a thread pool of 2 (``PJRT_NPROC``), the size of the machines the README's table comes from.
+chaotic rollouts then grow into different returns. The commands (``mpo bench``, ``mpo discover``, the
+benchmarks, the tests) pin both before JAX starts (``bench_mujoco.xla_cpu.pin_xla_cpu``); a library
+call edits no environment variable, and ``train_agents`` records what was in effect.
 """
 
 from __future__ import annotations
@@ -31,8 +31,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
-import os
-import platform
 import time
 from typing import Any, Callable, Mapping, NamedTuple, Sequence
 
@@ -42,6 +40,7 @@ import mpo
 from mpo.errors import MPOError
 
 from .policy import PolicyConfig, init_params, log_prob
+from .xla_cpu import xla_cpu_in_effect
 
 log = logging.getLogger("bench_mujoco.offline")
 
@@ -151,67 +150,6 @@ def _pair_logps(params, data, idx, config, together: bool = True):
     logps = trajectory_logp(params, *both, config, rows=True)
     return logps[:n], logps[n:]
 
-
-XLA_CPU_ISA = "AVX2"  # what XLA:CPU compiles for on x86-64 (AVX-512 hosts would otherwise differ)
-XLA_CPU_THREADS = 2  # XLA:CPU's thread-pool size: its sums depend on it (1, 2 and 4 give three results)
-# XLA:CPU hands some reductions to YNNPACK (the log-density's sum over action dimensions), whose
-# kernels are chosen at run time from the CPU's features, past xla_cpu_max_isa: XLA's own code for them
-XLA_CPU_NO_YNN = "--xla_cpu_experimental_ynn_fusion_type=-dot,-eltwise,-reduce"
-
-
-def _host_has(feature: str) -> bool:
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__
-
-        return bool(__cpu_features__.get(feature, False))
-    except ImportError:  # numpy < 2
-        try:
-            return feature.lower() in open("/proc/cpuinfo").read()
-        except OSError:
-            return False
-
-
-def pin_xla_cpu(isa: str = XLA_CPU_ISA, threads: int = XLA_CPU_THREADS) -> dict:
-    """Make XLA:CPU's numbers independent of the host, where the user has not chosen otherwise.
-
-    Before JAX's CPU backend starts (it reads both variables then): append ``--xla_cpu_max_isa=<isa>``
-    to ``XLA_FLAGS`` on an x86-64 host that has ``isa``, unless ``XLA_FLAGS`` names a
-    ``xla_cpu_max_isa`` already; append ``XLA_CPU_NO_YNN`` (XLA's own code instead of YNNPACK's
-    run-time-dispatched kernels) unless it names a YNN fusion setting; set ``PJRT_NPROC=<threads>``
-    unless ``PJRT_NPROC`` or ``NPROC`` is
-    set. Once the backend has started nothing can change, and this only reports. Returns what is in
-    effect (``metrics.json`` of every cell records it). Set ``PJRT_NPROC`` yourself to use more cores,
-    at the price of results that match only runs with the same thread count."""
-    global _PINNED
-    from jax._src import xla_bridge
-
-    if _PINNED is not None:  # pinned by an earlier call, before the backend started
-        return dict(_PINNED)
-    started = xla_bridge.backends_are_initialized()
-    if not started:
-        flags = os.environ.get("XLA_FLAGS", "")
-        if ("xla_cpu_max_isa" not in flags and platform.machine().lower() in ("x86_64", "amd64")
-                and _host_has(isa)):
-            os.environ["XLA_FLAGS"] = flags = f"{flags} --xla_cpu_max_isa={isa}".strip()
-        if "ynn_fusion_type" not in flags:
-            os.environ["XLA_FLAGS"] = f"{flags} {XLA_CPU_NO_YNN}".strip()
-        if "PJRT_NPROC" not in os.environ and "NPROC" not in os.environ:
-            os.environ["PJRT_NPROC"] = str(int(threads))
-    flags = os.environ.get("XLA_FLAGS", "").split()
-
-    def value(name):  # the value of --name=... in XLA_FLAGS, or None
-        return next((f.split("=", 1)[1] for f in flags if f.startswith(f"--{name}=")), None)
-
-    out = {"max_isa": value("xla_cpu_max_isa"), "ynn_fusion_type": value("xla_cpu_experimental_ynn_fusion_type"),
-           "threads": os.environ.get("PJRT_NPROC", os.environ.get("NPROC")), "set_before_backend_start": not started}
-    if started:
-        log.debug("JAX's backend started before pin_xla_cpu: XLA:CPU may run with the host's ISA and threads (%s)", out)
-    else:
-        _PINNED = out
-    return dict(out)
-
-
-_PINNED: dict | None = None
 
 class AgentState(NamedTuple):
     """What each agent carries from one optimiser step to the next, stacked on a leading agent axis."""
@@ -429,7 +367,7 @@ def train_agents(data: Mapping[str, np.ndarray], stages: Sequence[Stage], config
     parameters and shuffling keys (device arrays; copy what you keep) and the stage's per-epoch metric
     rows so far: the state another run can start from (``keys=``, ``params=``) to continue exactly as
     this one would."""
-    xla_cpu = pin_xla_cpu()  # before the first JAX computation of the process, if this is it
+    xla_cpu = xla_cpu_in_effect()  # recorded beside the results; the commands pin it (bench_mujoco.xla_cpu)
     import jax
     import jax.numpy as jnp
 

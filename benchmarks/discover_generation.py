@@ -35,7 +35,7 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*", help="recipe overrides (default engine: fitness.engine=mjx)")
     args = ap.parse_args(argv)
 
-    from bench_mujoco.offline import pin_xla_cpu
+    from bench_mujoco.xla_cpu import pin_xla_cpu
 
     pin_xla_cpu()
     import jax

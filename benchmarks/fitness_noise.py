@@ -90,7 +90,7 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
 
-    from bench_mujoco.offline import pin_xla_cpu
+    from bench_mujoco.xla_cpu import pin_xla_cpu
 
     pin_xla_cpu()
     import jax

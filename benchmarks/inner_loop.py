@@ -39,8 +39,11 @@ def run_tree(tree: Path, out: Path, settings: list[str], cache: Path) -> dict:
             f"dataset.cache_dir={cache}", "evaluation.episodes=1", "evaluation.reference_agents=false"]
     env = {**os.environ, "PYTHONPATH": str(tree), "TQDM_DISABLE": "1"}
     # the runner itself, not the CLI: the installed entry points name this tree's command modules
-    code = ("import sys; from bench_mujoco.offline import pin_xla_cpu; pin_xla_cpu(); "
-            "from bench_mujoco.runner import run; run(sys.argv[1], sys.argv[2:])")
+    code = ("import sys\n"
+            "try:\n    from bench_mujoco.xla_cpu import pin_xla_cpu\n"
+            "except ImportError:  # a tree from before bench_mujoco/xla_cpu.py\n"
+            "    from bench_mujoco.offline import pin_xla_cpu\n"
+            "pin_xla_cpu()\nfrom bench_mujoco.runner import run\nrun(sys.argv[1], sys.argv[2:])")
     t0 = time.time()
     p = subprocess.run([sys.executable, "-c", code, *args], cwd=tree, env=env, capture_output=True, text=True)
     if p.returncode:

@@ -8,11 +8,11 @@ import mpo
 
 def pytest_configure(config):
     """Pin XLA:CPU's instruction set and threads before any test starts JAX, as every `mpo` command does
-    (``bench_mujoco.offline.pin_xla_cpu``): runs inside the test process then compute what the commands
+    (``bench_mujoco.xla_cpu.pin_xla_cpu``): runs inside the test process then compute what the commands
     a test starts as subprocesses compute, on AVX-512 hosts too (unpinned, they differ in the last bits,
     and a search amplifies that)."""
     try:
-        from bench_mujoco.offline import pin_xla_cpu
+        from bench_mujoco.xla_cpu import pin_xla_cpu
     except ImportError:
         return
     pin_xla_cpu()

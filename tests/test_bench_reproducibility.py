@@ -218,9 +218,28 @@ def test_training_program_has_no_run_time_dispatched_library_kernels():
 
 def test_pin_xla_cpu_respects_the_users_choice():
     pytest.importorskip("jax")
-    code = ("import json; from bench_mujoco.offline import pin_xla_cpu; "
+    code = ("import json; from bench_mujoco.xla_cpu import pin_xla_cpu; "
             "print(json.dumps(pin_xla_cpu()))")
     mine = json.loads(_run("import os; os.environ['PJRT_NPROC'] = '7'; "
                            "os.environ['XLA_FLAGS'] = '--xla_cpu_max_isa=SSE4_2 "
                            "--xla_cpu_experimental_ynn_fusion_type=reduce'\n" + code))
     assert mine["threads"] == "7" and mine["max_isa"] == "SSE4_2" and mine["ynn_fusion_type"] == "reduce"
+
+
+def test_library_calls_leave_the_environment_alone():
+    """Training agents through the library edits no environment variable (the commands pin XLA:CPU,
+    bench_mujoco.xla_cpu); it records what was in effect."""
+    code = ("import json, os; before = dict(os.environ)\n"
+            "import numpy as np\n"
+            "from bench_mujoco import offline\n"
+            "from bench_mujoco.policy import PolicyConfig, init_params\n"
+            "import mpo\n"
+            "config = PolicyConfig(obs_size=3, action_size=2, hidden=(4,))\n"
+            "rng = np.random.default_rng(0)\n"
+            "data = {f'{k}_{s}': rng.standard_normal((4, 5, d)).astype(np.float32) for k, d in (('obs', 3), ('raw', 2)) for s in 'cr'}\n"
+            "data.update(len_c=np.full(4, 5, np.int32), len_r=np.full(4, 5, np.int32))\n"
+            "_, m = offline.train_agents(data, [offline.Stage(mpo.objective('cpo'), 1)], config,\n"
+            "                            offline.initial_params(config, 1, init_params(config), 0))\n"
+            "print(json.dumps({'same': dict(os.environ) == before, 'xla_cpu': m['xla_cpu']}))")
+    out = json.loads(_run(code))  # a fresh shell's environment: no XLA_FLAGS, PJRT_NPROC or NPROC
+    assert out["same"] and out["xla_cpu"]["set_before_backend_start"] is False
