@@ -4,7 +4,7 @@ One env step of a batch of N environments is one ``Rollout.rollout`` call of ``f
 steps from N states with each env's action held for the step (threads split the batch); the policy is
 applied between calls. Observation, reward and termination are the task's shared definitions
 (``bench_mujoco.tasks``) evaluated with numpy. This is the CPU default for datasets and evaluation:
-float64 physics, no compilation, about 6x brax-mjx's env-step rate on 2 cores (docs/bench.md).
+float64 physics, no compilation, faster than brax-mjx on a CPU (docs/bench.md has the rates).
 
 State carried per environment (``NativeState``), matching what brax's MJX env carries:
 * qpos, qvel, time;

@@ -71,8 +71,8 @@ def objective_key(objective: mpo.Objective) -> str:
 def one_program(objectives) -> tuple:
     """The distinct pair objectives among ``objectives``, for ``Stage.program_objectives``. SFT-like
     objectives (``chosen_only``) keep programs of their own, which skip the rejected side's backward
-    pass. Compiling an epoch program takes 1.6-1.9 s on a 2-core CPU: 13% of the quick start's base
-    setting went to its six pair objectives' programs when each compiled its own."""
+    pass. One program for all pair objectives compiles the network's passes once instead of once per
+    objective (docs/discovery.md, "The inner loop", has what that saved)."""
     out = {}
     for obj in objectives:
         if not obj.chosen_only:
@@ -122,9 +122,9 @@ def trajectory_logp(params, obs, raw, lengths, config: PolicyConfig, rows: bool 
 
     ``rows``: run the network on the steps flattened to one axis of rows, (..., T, *) -> (rows, *).
     The values are the same; in a gradient XLA:CPU then gives every layer's elementwise passes and
-    bias sums one shape and merges more of them: a pair objective's epoch (the stacked pass of
-    ``_pair_logps``) runs 1.2x faster, its weights differing in the last bits (sums taken in
-    another order). SFT's two separate passes ran 5% slower on rows, so they keep the trajectory axes."""
+    bias sums one shape and merges more of them, which speeds the stacked pass of ``_pair_logps`` (its
+    weights differ in the last bits: sums taken in another order) and slows SFT's two separate passes,
+    so those keep the trajectory axes (docs/discovery.md, "The inner loop", has the measurements)."""
     import jax.numpy as jnp
 
     steps = obs.shape[:-1]  # (..., T)

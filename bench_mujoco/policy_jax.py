@@ -15,8 +15,8 @@ def jax_rules():
 
     The values are the functions above, bit for bit. The derivatives are the textbook ones
     (swish' = sigma + swish (1 - sigma); d/dloc = z / scale, d/ds = (z^2 - 1) / scale * sigma(s)),
-    which XLA:CPU runs about twice as fast as what autodiff makes of ``logaddexp`` and ``tanh``
-    (``benchmarks/inner_loop.py``; tests/test_bench_policy.py checks them against autodiff). The
+    which XLA:CPU runs faster than what autodiff makes of ``logaddexp`` and ``tanh`` (docs/discovery.md,
+    "The inner loop", has the measurements; tests/test_bench_policy.py checks them against autodiff). The
     head's rule is reverse mode (``custom_vjp``: its cotangent is one concatenation, where a
     transposed forward rule makes XLA:CPU recompute the head inside a slow pad fusion), so
     ``jax.jvp`` through ``log_prob`` is refused; nothing here uses forward mode.
@@ -24,8 +24,7 @@ def jax_rules():
     The dense layer's kernel gradient x^T g is the same contraction autodiff writes, over the rows
     flattened to one axis behind a unit batch axis. Autodiff contracts over the (trajectory, step)
     axes as they come, and XLA:CPU then copies each layer's cotangent transposed and runs a slower
-    contraction: 23% of a pair epoch went to the five kernel gradients and their copies. Written
-    this way the copies are gone and the trained weights are the same bits."""
+    contraction. Written this way the copies are gone and the trained weights are the same bits."""
     import types
 
     import jax
