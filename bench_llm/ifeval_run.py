@@ -30,13 +30,13 @@ A killed run resumes where it stopped: finished cells are skipped.
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, is_done, write_json_atomic
+from mpo.statistics import mean_se
 
 from .build import outputs, write_jsonl
 from .ifeval_build import build, model_identity, setting_rows
@@ -200,13 +200,6 @@ def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path,
     return t, None
 
 
-def _mean_se(xs: list[float]) -> tuple[float, float | None]:
-    m = sum(xs) / len(xs)
-    if len(xs) < 2:
-        return m, None
-    return m, math.sqrt(sum((x - m) ** 2 for x in xs) / (len(xs) - 1) / len(xs))
-
-
 def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
     """Per row and setting: each accuracy's mean over seeds (± SE over seeds; with one seed, the SE over
     prompts), and the gain in prompt-level strict accuracy over the start model, paired by prompt (each
@@ -217,15 +210,15 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
         cell = {"seeds": len(docs)}
         for acc in ACCURACIES:
             vals = [d["accuracies"][acc]["accuracy"] for d in docs]
-            m, se = _mean_se(vals)
+            m, se = mean_se(vals)
             cell[acc] = {"mean": m, "se": se if se is not None else docs[0]["accuracies"][acc]["standard_error"],
                          "se_over": "seeds" if se is not None else "prompts"}
         per_prompt = [sum(float(d["prompt_strict"][i]) for d in docs) / len(docs) for i in range(len(s0))]
         diff = [100 * (a - b) for a, b in zip(per_prompt, s0)]
-        m, se = _mean_se(diff)
+        m, se = mean_se(diff)
         unseen = [d for d, u in zip(diff, start["held_out_pair"]) if u]
         cell["gain"] = {"mean": m, "se": se, "n": len(diff),
-                        "held_out_pairs": _mean_se(unseen)[0] if unseen else None, "n_held_out_pairs": len(unseen)}
+                        "held_out_pairs": mean_se(unseen)[0] if unseen else None, "n_held_out_pairs": len(unseen)}
         cells.setdefault(label, {})[setting] = cell
     return {"start": start["accuracies"], "rows": [row.label for row in r.objectives],
             "settings": [s.name for s in r.settings], "cells": cells, "model": r.model,

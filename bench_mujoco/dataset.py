@@ -66,7 +66,8 @@ from typing import Mapping
 import numpy as np
 
 from mpo.errors import ConfigError, FileFormatError
-from mpo.run_folder import is_done, mark_done, mean_se
+from mpo.run_folder import is_done, mark_done
+from mpo.statistics import mean_se
 
 log = logging.getLogger("bench_mujoco.dataset")
 

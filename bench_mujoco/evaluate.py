@@ -8,7 +8,7 @@ from typing import Mapping
 
 import numpy as np
 
-from mpo.run_folder import mean_se
+from mpo.statistics import mean_se
 
 from .numpy_policies import NumpyPolicy
 from .policy import PolicyConfig, act

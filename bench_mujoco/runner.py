@@ -33,7 +33,8 @@ import numpy as np
 
 from mpo.errors import ConfigError
 from mpo.recipe import dump_yaml, load
-from mpo.run_folder import RunFolder, atomic_path, is_done, mark_done, mean_se, write_json_atomic
+from mpo.run_folder import RunFolder, atomic_path, is_done, mark_done, write_json_atomic
+from mpo.statistics import mean_se
 
 from .recipe import BenchRecipe, objective_folder, resolved
 

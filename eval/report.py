@@ -244,7 +244,7 @@ def aggregate(entries: Sequence[Entry]) -> dict:
     Several runs of one cell (different training seeds): the mean over seeds with the standard error
     over seeds (``mpo.run_folder.mean_se``), for the win rate, the length-controlled win rate (when every
     run has one) and the true reward (when the judge computes one)."""
-    from mpo.run_folder import mean_se
+    from mpo.statistics import mean_se
 
     ss = [e.summary for e in entries]
     truth = [(s.get("true_reward") or {}).get("mean") for s in ss]

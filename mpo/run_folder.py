@@ -16,7 +16,7 @@ everywhere (a run, a bench cell, an LLM stage): ``{"status": "finished", "time_u
 ``mark_failed`` writes ``FAILED`` with the reason and removes any ``DONE``, so nothing half-done
 looks finished. Every file is written to a temporary name in the same folder and renamed.
 
-``mean_se`` is the one mean and standard error: the standard error is None for fewer than two values.
+``mean_se`` (``mpo.statistics``) is the one mean and standard error.
 """
 
 from __future__ import annotations
@@ -87,29 +87,32 @@ def write_json_atomic(path, doc: Mapping[str, Any]) -> Path:
 # -- DONE and FAILED ----------------------------------------------------------------------------------------
 
 
+DONE, FAILED = "DONE", "FAILED"  # the two markers a run folder ends with, one or the other
+
+
 def _now() -> str:
     return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
 
 
 def mark_done(folder, **summary) -> Path:
     """``folder/DONE``: the one finished marker (JSON), written last."""
-    (Path(folder) / "FAILED").unlink(missing_ok=True)
-    return write_json_atomic(Path(folder) / "DONE", {"status": "finished", "time_utc": _now(), **summary})
+    (Path(folder) / FAILED).unlink(missing_ok=True)
+    return write_json_atomic(Path(folder) / DONE, {"status": "finished", "time_utc": _now(), **summary})
 
 
 def mark_failed(folder, reason: str, **where) -> Path:
     """``folder/FAILED`` with the reason; any ``DONE`` is removed, so the folder never looks finished."""
-    (Path(folder) / "DONE").unlink(missing_ok=True)
-    return write_json_atomic(Path(folder) / "FAILED", {"status": "failed", "time_utc": _now(), "reason": reason, **where})
+    (Path(folder) / DONE).unlink(missing_ok=True)
+    return write_json_atomic(Path(folder) / FAILED, {"status": "failed", "time_utc": _now(), "reason": reason, **where})
 
 
 def is_done(folder) -> bool:
-    return (Path(folder) / "DONE").is_file()
+    return (Path(folder) / DONE).is_file()
 
 
 def read_done(folder) -> dict | None:
     """The DONE record, or None if the folder is not finished (an older plain-text DONE reads as {})."""
-    p = Path(folder) / "DONE"
+    p = Path(folder) / DONE
     if not p.is_file():
         return None
     try:
@@ -117,6 +120,19 @@ def read_done(folder) -> dict | None:
     except ValueError:
         return {}
     return doc if isinstance(doc, dict) else {}
+
+
+def read_failed(folder) -> dict | None:
+    """The FAILED record (its ``reason`` and where it happened), or None if the folder did not fail; a
+    marker that cannot be read is still a failure ({"reason": ""})."""
+    p = Path(folder) / FAILED
+    if not p.is_file():
+        return None
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError):
+        return {"reason": ""}
+    return doc if isinstance(doc, dict) else {"reason": ""}
 
 
 # -- the same recipe, or a refusal ------------------------------------------------------------------------
@@ -201,18 +217,3 @@ class RunFolder:
     @property
     def done(self) -> bool:
         return is_done(self.path)
-
-
-# -- statistics -----------------------------------------------------------------------------------------------
-
-
-def mean_se(values) -> tuple[float, float | None]:
-    """Mean and standard error (sample standard deviation / sqrt n) of ``values``; se is None for n < 2."""
-    import numpy as np
-
-    x = np.asarray(values, dtype=np.float64).ravel()
-    if x.size == 0:
-        raise ValueError("mean_se of no values")
-    if x.size < 2:
-        return float(x[0]), None
-    return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size))

@@ -1,4 +1,4 @@
-"""mpo.run_folder: the one run-folder lifecycle, atomic writes, DONE/FAILED, and mean_se."""
+"""mpo.run_folder: the one run-folder lifecycle, atomic writes, DONE/FAILED; mpo.statistics: mean_se."""
 
 import json
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from mpo.errors import ConfigError
-from mpo.run_folder import (RunFolder, atomic_path, differing_keys, mark_done, mark_failed, mean_se, read_done,
-                            write_json_atomic)
+from mpo.run_folder import RunFolder, atomic_path, differing_keys, mark_done, mark_failed, read_done, write_json_atomic
+from mpo.statistics import mean_se
 
 
 def test_lifecycle_and_a_different_recipe_names_its_keys(tmp_path):
@@ -60,6 +60,32 @@ def test_mean_se_is_one_definition():
         mean_se([])
 
 
+def test_mean_se_along_an_axis_has_the_same_rule():
+    """Arrays of means (seed-averaged curves): the same formula per position, NaN where n < 2 (a plot's
+    band is absent, never a band of width 0), NaN values left out with omit_nan."""
+    x = np.array([[1.0, 2.0, np.nan], [3.0, 6.0, 5.0], [5.0, 7.0, np.nan]])
+    m, se = mean_se(x[:, :2], axis=0)
+    for j in range(2):
+        assert m[j] == mean_se(x[:, j])[0] and se[j] == mean_se(x[:, j])[1]  # bit for bit the scalar rule
+    m, se = mean_se(x, axis=0, omit_nan=True)
+    assert m[2] == 5.0 and np.isnan(se[2])  # one finite value in the last column
+    assert se[0] == mean_se(x[:, 0])[1]
+    m, se = mean_se(x[:1], axis=0)
+    assert np.all(np.isnan(se))  # one seed: no standard error
+    assert mean_se(x.T, axis=1, omit_nan=True)[0][2] == 5.0
+
+
 def test_differing_keys_reports_added_and_removed():
     assert differing_keys({"a": 1, "b": {"c": 2}}, {"a": 1, "b": {"d": 2}}) == ["b.c: removed", "b.d: added"]
     assert differing_keys([1, 2], [1, 2, 3]) == ["recipe: [1, 2] -> [1, 2, 3]"]
+
+
+def test_read_failed_is_the_one_reader_of_the_marker(tmp_path):
+    from mpo.run_folder import FAILED, read_failed
+
+    assert read_failed(tmp_path) is None
+    mark_failed(tmp_path, "loss is NaN", stage="po", step=3)
+    doc = read_failed(tmp_path)
+    assert doc["reason"] == "loss is NaN" and doc["stage"] == "po" and doc["step"] == 3
+    (tmp_path / FAILED).write_text("not json")
+    assert read_failed(tmp_path) == {"reason": ""}  # still a failure

@@ -25,7 +25,8 @@ from pathlib import Path
 
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
+from mpo.run_folder import RunFolder, json_safe, write_text_atomic
+from mpo.statistics import mean_se
 
 from .recipe import RLRecipe, resolved
 
@@ -160,10 +161,7 @@ def plot_curves(run_dir: Path, r: RLRecipe, results: list[dict]) -> list[Path]:
         fig, ax = plt.subplots(figsize=(6, 4))
         for x in (x for x in results if x["env"] == env):
             ret = np.asarray(x["episode_return"], dtype=float)
-            with np.errstate(all="ignore"), warnings.catch_warnings():
-                warnings.simplefilter("ignore", RuntimeWarning)  # updates in which no episode ended anywhere
-                mean = np.nanmean(ret, axis=0)
-                se = np.nanstd(ret, axis=0, ddof=1) / np.sqrt(np.sum(np.isfinite(ret), axis=0))
+            mean, se = mean_se(ret, axis=0, omit_nan=True)  # NaN: updates in which no episode ended
             steps = np.arange(1, ret.shape[1] + 1) * x["env_steps_per_seed"] / ret.shape[1]
             (line,) = ax.plot(steps, mean, lw=1, label=x["row"])
             ax.fill_between(steps, mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)

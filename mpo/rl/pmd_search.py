@@ -34,7 +34,8 @@ import numpy as np
 
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, json_safe, mean_se, write_text_atomic
+from mpo.run_folder import RunFolder, json_safe, write_text_atomic
+from mpo.statistics import mean_se
 
 from mpo.plots import plot_fitness, pyplot, save
 from .recipe import GridFamilySpec, RLRecipe, resolved, sgd_config
@@ -249,8 +250,7 @@ def plot_values(path: Path, r: RLRecipe, held: dict) -> None:
         if x["eta"] != r.pmd.eta:
             continue
         v = np.asarray(x["values"])
-        mean = v.mean(axis=0)
-        se = v.std(axis=0, ddof=1) / np.sqrt(v.shape[0]) if v.shape[0] > 1 else np.zeros_like(mean)
+        mean, se = mean_se(v, axis=0)  # one seed: no band
         (line,) = ax.plot(np.arange(v.shape[1]), mean, lw=1.2, label=x["map"])
         ax.fill_between(np.arange(v.shape[1]), mean - se, mean + se, color=line.get_color(), alpha=0.2, lw=0)
     ax.axhline(np.mean(held["v_star"]), color="k", ls=":", lw=1, label="V*")
