@@ -198,18 +198,18 @@ def run_cell(r: LLMBenchRecipe, row, setting, k: int, cell: Path, start_model: P
 def train_cell(row, cell: Path, start_model: Path, data: Path, name: str, seed: int) -> dict | None:
     """``mpo train`` of one cell; None when it finished, else where and why it stopped on a non-finite value
     (the cell's FAILED marker; a rerun of the grid reads it instead of training again)."""
-    from llm.runner import FAILED, train
+    from llm.runner import train
     from mpo.errors import NonFiniteError
+    from mpo.run_folder import read_failed
 
-    marker = cell / FAILED
-    if not marker.exists():
+    if read_failed(cell) is None:
         try:
             train(row.recipe, [*row.overrides, f"model.name_or_path={start_model}", f"data.train.0.name={data}",
                                f"output_dir={cell}", f"name={name}", f"seed={seed}"], quiet=True)
             return None
         except NonFiniteError:
             pass
-    doc = json.loads(marker.read_text())
+    doc = read_failed(cell) or {}
     return {"reason": doc.get("reason", ""), "stage": doc.get("stage"), "step": doc.get("step")}
 
 

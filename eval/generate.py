@@ -32,7 +32,7 @@ from typing import Callable, Sequence
 
 from mpo.errors import ConfigError, FileFormatError, InputError
 from mpo.provenance import run_info
-from mpo.run_folder import write_json_atomic
+from mpo.run_folder import is_done, read_failed, write_json_atomic
 
 from llm import shipped
 from llm.checks import check_adapter_folder, check_model_source, check_tokenizer_source
@@ -144,11 +144,11 @@ def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = 
     tok_name = _get(doc, "tokenizer.name_or_path", src, str, required=False) or name
     tok_template = _get(doc, "tokenizer.chat_template", src, str, required=False)
     status = doc.get("status")
-    if status == "failed" or (run_dir / "FAILED").exists():
+    if status == "failed" or read_failed(run_dir) is not None:
         why = (doc.get("failure") or {}).get("reason", "see its FAILED file")
         raise InputError(f"{src}: the training run failed ({str(why)[:200]}); there are no trained weights to "
                          f"evaluate. Fix the recipe and train again into another output_dir")
-    if status is not None and status != "done" and not (run_dir / "DONE").exists():
+    if status is not None and status != "done" and not is_done(run_dir):
         raise ConfigError(f"{src}: the training run is unfinished (status {status!r}, no DONE marker); finish it "
                           f"with `mpo train RECIPE` (it resumes), or evaluate a stage's adapter with --model "
                           f"{name} --adapter {run_dir}/stages/<stage>/adapter")

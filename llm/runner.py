@@ -31,8 +31,8 @@ from mpo.errors import ConfigError, NonFiniteError, nearest
 from mpo.inputs import read_text
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
-from mpo.run_folder import (RunFolder, is_done, mark_done, mark_failed, read_done, write_json_atomic,
-                            write_text_atomic)
+from mpo.run_folder import (FAILED, RunFolder, is_done, mark_done, mark_failed, read_done, read_failed,
+                            write_json_atomic, write_text_atomic)
 
 from . import shipped
 from .checks import check_adapter_folder, check_model_source, check_target_modules, check_tokenizer_source, meta_model
@@ -311,9 +311,6 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
 # Checks before the run, and a failed run
 # ---------------------------------------------------------------------------------------------------
 
-FAILED = "FAILED"
-
-
 def preflight(r: LLMRecipe, source: str | None = None) -> None:
     """The files a run reads, checked before anything heavy loads (``llm.checks``)."""
     at = f"{source}: " if source else ""
@@ -335,12 +332,9 @@ def preflight(r: LLMRecipe, source: str | None = None) -> None:
 
 def refuse_failed(run_dir: Path) -> None:
     """A run folder marked FAILED is not resumed (it would fail again) nor taken for a finished run."""
-    marker = run_dir / FAILED
-    if marker.exists():
-        try:
-            why = json.loads(marker.read_text()).get("reason", "")
-        except (OSError, ValueError):
-            why = ""
+    failed = read_failed(run_dir)
+    if failed is not None:
+        why, marker = str(failed.get("reason", "")), run_dir / FAILED
         raise ConfigError(f"{marker}: this run failed ({why[:300]}); it is neither resumed nor used. Change the "
                           f"recipe (see the error) and train into another output_dir, or delete {run_dir} to "
                           f"start it again")
