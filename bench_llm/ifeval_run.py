@@ -33,6 +33,7 @@ import json
 import time
 from pathlib import Path
 
+from mpo.plots import save as save_figure
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
 from mpo.run_folder import RunFolder, is_done, write_json_atomic
@@ -298,10 +299,4 @@ def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict)
     axes[0][0].set_yticks(range(len(types)))
     axes[0][0].set_yticklabels([t.split(":")[1] for t in types], fontsize=7)
     axes[0][-1].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    path = Path(run_dir) / "constraints.png"
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, Path(run_dir) / "constraints.png", dpi=110)

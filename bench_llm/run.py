@@ -32,6 +32,7 @@ import math
 import time
 from pathlib import Path
 
+from mpo.plots import save as save_figure
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml, label_folder
 from mpo.run_folder import RunFolder, is_done, write_json_atomic
@@ -245,10 +246,4 @@ def plot_true_reward(table: dict, path: Path, ceiling: float | None = None) -> P
     ax.set_xticklabels(rows, rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("true reward (correctness)")
     ax.legend(fontsize=8, ncol=len(cols) + 2, loc="lower left")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=120)
-    plt.close(fig)
-    tmp.replace(path)
-    return path
+    return save_figure(fig, path, dpi=120)

@@ -28,20 +28,18 @@ def save_checkpoint(folder, params: Mapping[str, np.ndarray], config: PolicyConf
     """Write ``policy.safetensors`` (+ ``value.safetensors``) and ``manifest.json`` into ``folder``."""
     from safetensors.numpy import save_file
 
-    from mpo.run_folder import write_json_atomic
+    from mpo.run_folder import atomic_path, write_json_atomic
 
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     check_params(params, config)
     meta = {"format": FORMAT, "config": json.dumps(config.to_dict())}
-    tmp = folder / ".policy.safetensors.tmp"
-    save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}, str(tmp), metadata=meta)
-    tmp.replace(folder / "policy.safetensors")
+    with atomic_path(folder / "policy.safetensors") as tmp:
+        save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in params.items()}, str(tmp), metadata=meta)
     if value:
-        tmp = folder / ".value.safetensors.tmp"
-        save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in value.items()}, str(tmp),
-                  metadata={"format": FORMAT})
-        tmp.replace(folder / "value.safetensors")
+        with atomic_path(folder / "value.safetensors") as tmp:
+            save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in value.items()}, str(tmp),
+                      metadata={"format": FORMAT})
     doc = {"format": FORMAT, "policy": config.to_dict(), **(dict(manifest) if manifest else {})}
     write_json_atomic(folder / "manifest.json", doc)
     return folder

@@ -66,7 +66,7 @@ from typing import Mapping
 import numpy as np
 
 from mpo.errors import ConfigError, FileFormatError
-from mpo.run_folder import is_done, mark_done
+from mpo.run_folder import atomic_path, is_done, mark_done, replace_dir, temporary_dir
 from mpo.statistics import mean_se
 
 log = logging.getLogger("bench_mujoco.dataset")
@@ -230,8 +230,7 @@ def build_pool(cache_dir, task, good_dir, bad_dir, pool: str, rows: int, traject
         if folder.exists():
             log.info("%s is incomplete (no DONE): rebuilding it", folder)
             shutil.rmtree(folder)
-        tmp = folder.with_name(folder.name + ".tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
+        tmp = temporary_dir(folder)
         tmp.mkdir(parents=True)
         t0 = time.time()
         good, bad = load_agent(good_dir), load_agent(bad_dir)
@@ -245,7 +244,7 @@ def build_pool(cache_dir, task, good_dir, bad_dir, pool: str, rows: int, traject
                        steps=int(data["length"].sum()), labels={})
         write_json_atomic(tmp / "dataset.json", doc)
         mark_done(tmp)
-        tmp.replace(folder)
+        replace_dir(tmp, folder)
         log.info("wrote %s (%.0f s, %d env steps)", folder, time.time() - t0, doc["steps"])
     else:
         log.info("reusing cached pool %s", folder)
@@ -278,9 +277,8 @@ def ensure_labels(folder: Path, settings: list[Setting], temperature: float, see
         if (folder / name).exists() and known.get("setting") == dataclasses.asdict(s) and known.get("temperature") == temperature:
             continue  # labelled already for this very setting (a same-named one with another kind or flip is relabelled)
         lab = label(pool["returns"], s, temperature, seed)
-        tmp = folder / f".{name}.tmp.npz"
-        np.savez(tmp, **lab)
-        tmp.replace(folder / name)
+        with atomic_path(folder / name) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **lab)
         better = pool["returns"][np.arange(len(lab["chosen"])), lab["chosen"]] >= pool["returns"][np.arange(len(lab["chosen"])), 1 - lab["chosen"]]
         pair = pool["agent"].sum(1)  # 0 good-good, 1 mixed, 2 bad-bad
         doc["labels"][name] = {"setting": dataclasses.asdict(s), "temperature": temperature,

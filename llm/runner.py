@@ -31,8 +31,8 @@ from mpo.errors import ConfigError, NonFiniteError, nearest
 from mpo.inputs import read_text
 from mpo.provenance import run_info
 from mpo.recipe import dump_yaml
-from mpo.run_folder import (FAILED, RunFolder, is_done, mark_done, mark_failed, read_done, read_failed,
-                            write_json_atomic, write_text_atomic)
+from mpo.run_folder import (FAILED, RunFolder, is_done, mark_done, mark_failed, read_done, read_failed, replace_dir,
+                            temporary_dir, write_json_atomic, write_text_atomic)
 
 from . import shipped
 from .checks import check_adapter_folder, check_model_source, check_target_modules, check_tokenizer_source, meta_model
@@ -46,25 +46,6 @@ CHECKPOINT_COMPLETE = "trainer_state.json"  # the Trainer writes it last into a 
 # ---------------------------------------------------------------------------------------------------
 # Small file helpers
 # ---------------------------------------------------------------------------------------------------
-
-
-def _replace_dir(tmp: Path, final: Path):
-    """Move a fully written folder into place (replacing an older one)."""
-    if final.exists():
-        old = final.with_name(f".{final.name}.old-{os.getpid()}")
-        os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, final)
-
-
-def _tmp_dir(final: Path, clear: bool = True) -> Path:
-    """The temporary name ``final`` is written under (the same on every process); cleared by the main one."""
-    tmp = final.with_name(f".{final.name}.tmp")
-    if clear:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return tmp
 
 
 def last_complete_checkpoint(folder: Path) -> Path | None:
@@ -222,9 +203,9 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     if main:
         folder.describe(text, command="train", **info)  # only now: bad rows have left nothing behind
         tok_dir = run_dir / "tokenizer"
-        tmp = _tmp_dir(tok_dir)
+        tmp = temporary_dir(tok_dir)
         tokenizer.save_pretrained(str(tmp))
-        _replace_dir(tmp, tok_dir)
+        replace_dir(tmp, tok_dir)
 
     model = load_model(r.model)
     if r.peft is not None and r.model.adapter is None:
@@ -296,9 +277,9 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     final = run_dir / ("adapter" if r.peft is not None else "model")
     if main:
         last = stage_dirs[-1] / final.name
-        tmp = _tmp_dir(final)
+        tmp = temporary_dir(final)
         shutil.copytree(last, tmp)
-        _replace_dir(tmp, final)
+        replace_dir(tmp, final)
         write_json_atomic(run_dir / "run.json", run_info(command="train", **{**info, "status": "done",
                                                                              "stages_done": summaries}))
         mark_done(run_dir, stages=[s["stage"] for s in summaries])
@@ -350,13 +331,13 @@ def record_failure(run_dir: Path, info: dict, stage: str, index: int, step: int,
 
 
 def _save_weights(trainer, final: Path, main: bool):
-    tmp = _tmp_dir(final, clear=main)
+    tmp = temporary_dir(final, clear=main)
     trainer.accelerator.wait_for_everyone()
     trainer.save_model(str(tmp))  # gathers sharded weights (FSDP/ZeRO-3); writes on the main process
     trainer.accelerator.wait_for_everyone()
     if main:
         (tmp / "training_args.bin").unlink(missing_ok=True)  # a pickle; the arguments are in resolved_recipe.yaml
-        _replace_dir(tmp, final)
+        replace_dir(tmp, final)
 
 
 def _load_stage_result(model, sdir: Path, r: LLMRecipe):

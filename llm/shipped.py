@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from mpo.errors import FileFormatError, InputError
+from mpo.run_folder import replace_dir
 
 log = logging.getLogger("llm.shipped")
 
@@ -157,13 +158,10 @@ def _convert(name: str, src: Path, digest: str, folder: Path) -> None:
               "conversion": "transformers from_pretrained(gguf_file=...) dequantised to float32, saved as safetensors",
               "seconds": round(time.perf_counter() - t0, 1)}
     (tmp / "source.json").write_text(json.dumps(record, indent=1) + "\n")
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    try:
-        os.rename(tmp, folder)
-    except OSError:  # another process converted it first: keep theirs
-        shutil.rmtree(tmp, ignore_errors=True)
-        if not (folder / "source.json").is_file():
-            raise
+    replace_dir(tmp, folder, keep_existing=True)  # another process converted it first: keep theirs
+    if not (folder / "source.json").is_file():
+        raise FileFormatError(f"model {name!r}: {folder} exists but holds no converted model (no source.json); "
+                              "delete it to convert again")
     log.info("converted %s in %.0f s", name, time.perf_counter() - t0)
 
 

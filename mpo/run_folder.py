@@ -28,6 +28,7 @@ import datetime as _dt
 import json
 import math
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator, Mapping
@@ -52,6 +53,41 @@ def atomic_path(path) -> Iterator[Path]:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+
+
+def temporary_dir(final, clear: bool = True) -> Path:
+    """The folder ``final`` is written under before ``replace_dir`` moves it into place: a hidden sibling
+    with a fixed name (the same on every process of a distributed run), emptied first unless ``clear`` is
+    false (the other processes of such a run leave the clearing to the main one)."""
+    final = Path(final)
+    tmp = final.with_name(f".{final.name}.tmp")
+    if clear:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return tmp
+
+
+def replace_dir(tmp, final, keep_existing: bool = False) -> Path:
+    """Move the fully written folder ``tmp`` onto ``final`` by renames, so a reader sees the old folder or
+    the new one, never half of one. An existing ``final`` is moved aside and removed after, or, with
+    ``keep_existing``, kept and ``tmp`` removed (another process finished the same work first)."""
+    tmp, final = Path(tmp), Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    if final.exists():
+        if keep_existing:
+            shutil.rmtree(tmp, ignore_errors=True)
+            return final
+        old = final.with_name(f".{final.name}.old-{os.getpid()}")
+        os.replace(final, old)
+        os.replace(tmp, final)
+        shutil.rmtree(old, ignore_errors=True)
+        return final
+    try:
+        os.replace(tmp, final)
+    except OSError:  # created meanwhile by another process (a non-empty folder cannot be replaced)
+        if not keep_existing or not final.exists():
+            raise
+        shutil.rmtree(tmp, ignore_errors=True)
+    return final
 
 
 def write_text_atomic(path, text: str) -> Path:

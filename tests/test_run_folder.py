@@ -89,3 +89,24 @@ def test_read_failed_is_the_one_reader_of_the_marker(tmp_path):
     assert doc["reason"] == "loss is NaN" and doc["stage"] == "po" and doc["step"] == 3
     (tmp_path / FAILED).write_text("not json")
     assert read_failed(tmp_path) == {"reason": ""}  # still a failure
+
+
+def test_replace_dir_moves_a_whole_folder_into_place(tmp_path):
+    from mpo.run_folder import replace_dir, temporary_dir
+
+    final = tmp_path / "out" / "pool"
+    tmp = temporary_dir(final)
+    tmp.mkdir(parents=True)
+    (tmp / "a.txt").write_text("new")
+    assert replace_dir(tmp, final) == final and (final / "a.txt").read_text() == "new" and not tmp.exists()
+    tmp = temporary_dir(final)  # a second writer replaces it whole
+    tmp.mkdir()
+    (tmp / "b.txt").write_text("newer")
+    replace_dir(tmp, final)
+    assert sorted(p.name for p in final.iterdir()) == ["b.txt"]
+    assert sorted(p.name for p in final.parent.iterdir()) == ["pool"]  # nothing left aside
+    tmp = temporary_dir(final)  # keep_existing: another process finished first; theirs stays
+    tmp.mkdir()
+    (tmp / "c.txt").write_text("late")
+    replace_dir(tmp, final, keep_existing=True)
+    assert sorted(p.name for p in final.iterdir()) == ["b.txt"] and not tmp.exists()
