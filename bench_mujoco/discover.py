@@ -30,6 +30,8 @@ Run folder (``output_dir``):
     search/objectives/gen_NNNN.json  the strategy's mean after each generation, as an objective file
     objective.json                   the answer (``mpo.load_objective``; ``objective: {file: ...}`` in recipes)
     fitness.png, landscape.png       the fitness curve; the answer's landscape beside the start's
+    closest.json, learned.png        the known objective whose gradient field the answer's is closest to; a learned
+                                     answer's g', psi', phi^-1' beside the known ones (``bench_mujoco.found``)
     tuning/<setting>/<row>/          with comparison.tuning: each baseline's coefficient search (a run folder)
     tuning.json                      each baseline's start and tuned values per setting, and its budget
     comparison/                      a bench run folder (table.md, plot.png, results.json, ...)
@@ -111,6 +113,9 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     plot_fitness(folder.file("fitness.png"), result.generations, r.name, FITNESS)
     plot_landscape({"start: " + space.describe(): space.base, "found: " + _short(space, result.mean): found},
                    p.start_logps, folder.file("landscape.png"))
+    from .found import write_reading
+
+    write_reading(folder.path, found, p)  # closest.json, learned.png: what was found, read on the training pairs
 
     # 4. The comparison, with fresh seeds, after the baselines' tuning (if asked for).
     verdict = None

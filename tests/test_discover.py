@@ -335,6 +335,9 @@ def test_learned_toy_search_with_common_seeds_resumes_where_it_stopped(tmp_path,
     members = [json.loads((whole / "search" / "members" / f"gen_{g:04d}.json").read_text()) for g in (0, 1)]
     assert members[0]["agents_per_member"] == 2 and len(members[0]["fitness"]) == 4
     assert members[0]["eval_seed"] == members[1]["eval_seed"]  # the same starts in every generation
+    assert (whole / "learned.png").stat().st_size > 10_000  # the found g', psi', phi^-1' beside the known ones
+    near = json.loads((whole / "closest.json").read_text())["closest"]
+    assert set(near) >= {"ORPO (lam 0.1)", "LPO (lam 1)", "the search's start"} and max(near.values()) <= 1 + 1e-9
 
     def killed(*args):
         raise KeyboardInterrupt
@@ -349,6 +352,21 @@ def test_learned_toy_search_with_common_seeds_resumes_where_it_stopped(tmp_path,
                        for x in (d / "search" / "generations.jsonl").read_text().splitlines()]
     assert strip(out) == strip(whole)
     assert json.loads((out / "objective.json").read_text()) == json.loads((whole / "objective.json").read_text())
+
+
+def test_closest_known_objective_by_gradient_field():
+    """An objective's field is closest to itself (cosine 1), also rescaled (Adam cannot tell), and CPO with
+    beta near 0 is nearest SFT on pairs whose margins saturate log sigmoid."""
+    from bench_mujoco.found import closest
+
+    rng = np.random.default_rng(0)
+    logps = rng.normal(-3000.0, 2000.0, (64, 2))
+    lengths = np.full((64, 2), 900.0)
+    near = closest(mpo.objective("cpo", alpha=2.0, beta=0.1), logps, lengths,
+                   {"CPO": mpo.objective("cpo", alpha=1.0, beta=0.05), "SFT": mpo.objective("sft"),
+                    "LPO": mpo.objective("lpo", lam=1.0)})
+    assert near["CPO"] == pytest.approx(1.0, abs=1e-6) and near["SFT"] > near["LPO"]
+    assert list(near)[0] == "CPO"
 
 
 def test_member_keys_for_several_agents_and_common_seeds():

@@ -15,7 +15,7 @@ search:
   init: orpo
   learn: [g, psi, phi_inv]
   hidden: 36
-  params: {lam: 0.1}
+  params: {lam: 0.1, squash_density: true}  # ORPO as the bench's row: densities above 1 stay in the odds
 strategy: {name: open_es, population: 16, sigma: 0.1, sigma_decay: 0.99, learning_rate: 0.02}
 generations: 20
 output_dir: runs/discover/tla-1s-learned-noisy03-cpu

@@ -1,0 +1,143 @@
+"""Reading what a search found, on the pairs it was found on (``mpo discover`` writes both for a learned
+space; ``python -m bench_mujoco.found RUN_DIR`` writes them for any finished search):
+
+* ``learned.png``: the slopes of the found g, psi and phi^-1 over the training pairs' margins and
+  log-likelihoods (under the starting agent), beside the known objectives' functions: psi' is the weight
+  of the SFT term, phi^-1' how a log-likelihood enters the margin, g' how strongly a pair with margin x
+  is still pushed. A g' that stays above 0 for x > 0 keeps optimising pairs that are already ordered
+  (LPO's identity g), one that falls to 0 stops there (log sigmoid, SLiC's hinge).
+* ``closest.json``: the cosine similarity between the found objective's gradient field and each known
+  objective's, over the training pairs: the gradient (d loss / d lw, d loss / d ll) of every pair stacked
+  into one vector (Adam is blind to its overall scale, so the direction is what tells objectives apart).
+
+Slopes are in the units of the start's log-likelihoods (nats), from central differences in float64.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+import mpo
+
+# The known one-stage objectives read at the start's log-likelihoods (a two-step class's field depends on
+# its SFT reference, which a search's start has not met yet), in their 1S-MPO form
+# -(psi(lw) + lam g(phi^-1(lw) - phi^-1(ll))): (psi', phi^-1', g as a function of the margin).
+KNOWN = {
+    "ORPO (lam 0.1)": mpo.objective("orpo", lam=0.1),
+    "CPO (alpha 1, beta 0.1)": mpo.objective("cpo", alpha=1.0, beta=0.1),
+    "SLiC-HF (lam 0.1, delta 1)": mpo.objective("slic", lam=0.1, delta=1.0),
+    "LPO (lam 1)": mpo.objective("lpo", lam=1.0),
+    "SFT": mpo.objective("sft"),
+}
+G_SLOPES = {  # g'(x) of the known objectives' links, for the g panel
+    "log sigmoid (DPO, ORPO, CPO)": lambda x: 1.0 / (1.0 + np.exp(np.clip(x, -700, 700))),
+    "hinge, delta 1 (SLiC-HF)": lambda x: (x < 1.0).astype(float),
+    "identity (LPO)": lambda x: np.ones_like(x),
+}
+
+
+def _slope(f, x, h):
+    return (f(x + h) - f(x - h)) / (2.0 * h)
+
+
+def gradient_field(obj: mpo.Objective, logps: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """(N, 2) d loss / d (lw, ll) of each pair at ``logps`` (central differences, float64)."""
+    lw, ll = (np.asarray(logps[:, i], np.float64) for i in (0, 1))
+    nw, nl = (np.asarray(lengths[:, i], np.float64) for i in (0, 1))
+    h = 1e-3 * max(float(np.std(logps)), 1.0)
+
+    def loss(a, b):
+        return np.asarray(obj(mpo.PairBatch(a, b, len_chosen=nw, len_rejected=nl)), np.float64)
+
+    return np.stack([(loss(lw + h, ll) - loss(lw - h, ll)) / (2 * h), (loss(lw, ll + h) - loss(lw, ll - h)) / (2 * h)], 1)
+
+
+def closest(found: mpo.Objective, logps: np.ndarray, lengths: np.ndarray, others: dict | None = None) -> dict:
+    """{label: cosine similarity of the gradient fields}, the found objective's start included if given."""
+    g = gradient_field(found, logps, lengths).ravel()
+    out = {}
+    for label, obj in (others or KNOWN).items():
+        o = gradient_field(obj, logps, lengths).ravel()
+        denom = np.linalg.norm(g) * np.linalg.norm(o)
+        out[label] = float(g @ o / denom) if denom > 0 else None
+    return dict(sorted(out.items(), key=lambda kv: -(kv[1] if kv[1] is not None else -2)))
+
+
+def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, path) -> Path | None:
+    """The three slope panels (see the module doc) for an objective of the 1S-MPO class."""
+    from mpo.plots import pyplot, save
+
+    plt = pyplot()
+    if plt is None:
+        return None
+    lw, ll = logps[:, 0], logps[:, 1]
+    span = np.linspace(float(logps.min()), float(logps.max()), 400)
+    h = 1e-3 * max(float(np.std(logps)), 1.0)
+    sq = found.params.get("squash_density", False)
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, part, what in ((axes[0], "psi", "psi'(l): the SFT term's weight"),
+                           (axes[1], "phi_inv", "phi^-1'(l): how l enters the margin")):
+        for label, obj, style in (("found", found, "-"), ("start", start, "--")):
+            f = obj.params[part]
+            ax.plot(span, _slope(lambda x: np.asarray(f(np, x, sq), np.float64), span, h), style, label=label)
+        ax.axhline(1.0, color="k", lw=0.6, ls=":", label="log (ORPO's psi, DPO's phi^-1)")
+        ax.plot(np.concatenate([lw, ll]), np.zeros(2 * len(lw)), "|", color="0.5", ms=6, label="training pairs")
+        ax.set_xlabel("log-likelihood l (nats, start agent)")
+        ax.set_title(what, fontsize=9)
+    margins = {label: np.asarray(obj.params["phi_inv"](np, lw, sq) - obj.params["phi_inv"](np, ll, sq), np.float64)
+               for label, obj in (("found", found), ("start", start))}
+    xs = np.linspace(float(min(m.min() for m in margins.values())), float(max(m.max() for m in margins.values())), 400)
+    hm = 1e-3 * max(float(np.std(margins["found"])), 1.0)
+    ax = axes[2]
+    for label, obj, style in (("found", found, "-"), ("start", start, "--")):
+        g = obj.params["g"]
+        ax.plot(xs, _slope(lambda x: np.asarray(g(np, x), np.float64), xs, hm), style, label=label)
+    for label, slope in G_SLOPES.items():
+        ax.plot(xs, slope(xs), ":", lw=1, label=label)
+    ax.plot(margins["found"], np.zeros_like(margins["found"]), "|", color="0.5", ms=6, label="pairs (found's margins)")
+    ax.set_xlabel("margin x = phi^-1(lw) - phi^-1(ll)")
+    ax.set_title("g'(x): how hard a pair with margin x is pushed", fontsize=9)
+    for ax in axes:
+        ax.legend(fontsize=6)
+    return save(fig, path)
+
+
+def write_reading(run_dir, found: mpo.Objective, prepared) -> dict:
+    """closest.json and, for a learned 1S-MPO answer, learned.png, in ``run_dir``; ``prepared`` is what
+    ``discover.prepare`` returned (the pairs, their lengths and log-likelihoods under the start)."""
+    from mpo.run_folder import write_json_atomic
+
+    run_dir, p = Path(run_dir), prepared
+    lengths = np.stack([p.data["len_c"], p.data["len_r"]], 1)
+    out = {"closest": closest(found, p.start_logps, lengths, {**KNOWN, "the search's start": p.space.base}),
+           "pairs": int(len(p.start_logps)),
+           "note": "cosine similarity of the gradient fields over the training pairs at the start agent's log-likelihoods"}
+    write_json_atomic(run_dir / "closest.json", out)
+    if p.space.kind == "learned" and found.name == "mpo_1s":
+        plot_learned(found, p.space.base, p.start_logps, run_dir / "learned.png")
+    return out
+
+
+def read_run(run_dir) -> dict:
+    """``write_reading`` for a finished search's run folder."""
+    import yaml
+
+    from .discover import prepare
+    from .discover_recipe import recipe_from_dict
+
+    run_dir = Path(run_dir)
+    source = str(run_dir / "resolved_recipe.yaml")
+    r = recipe_from_dict(yaml.safe_load(Path(source).read_text()), source)
+    return write_reading(run_dir, mpo.load_objective(run_dir / "objective.json"), prepare(r, source))
+
+
+if __name__ == "__main__":
+    from .xla_cpu import pin_xla_cpu
+
+    pin_xla_cpu()
+    for d in sys.argv[1:]:
+        print(d, json.dumps(read_run(d)["closest"]))
