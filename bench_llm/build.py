@@ -110,10 +110,10 @@ def train_generator(r: LLMBenchRecipe, name: str, base: Path, data: Path, out: P
 def outputs(model_or_run: Path, instructions: list[str], out: Path, settings, name: str) -> Path:
     """``eval.generate``'s outputs file for ``instructions`` (resumable; sampling seeded per batch) from a
     model folder or an ``mpo train`` run folder."""
-    from eval.generate import ModelSpec, generate_outputs, spec_from_run
+    from eval.generate import ModelSource, generate_outputs, spec_from_run
 
     spec = (spec_from_run(model_or_run) if (model_or_run / "run.json").is_file()
-            else ModelSpec(name_or_path=str(model_or_run), dtype="float32"))
+            else ModelSource(name_or_path=str(model_or_run), dtype="float32"))
     generate_outputs(spec, [{"instruction": i, "dataset": "bench_llm"} for i in instructions], out, settings, name=name,
                      dataset="bench_llm", instructions_info={"source": "bench_llm", "n": len(instructions)},
                      device="cpu")

@@ -74,7 +74,7 @@ def make_prompts(r: IFEvalBenchRecipe) -> dict:
 
 
 def build(r: IFEvalBenchRecipe) -> Built:
-    from eval.generate import GenerationSettings, ModelSpec, generate_outputs
+    from eval.generate import GenerationSettings, ModelSource, generate_outputs
 
     from .ifeval_checkers import score
 
@@ -85,7 +85,7 @@ def build(r: IFEvalBenchRecipe) -> Built:
     t0 = time.perf_counter()
     train = prompts["train"]
     write_json_atomic(folder / "prompts.json", prompts)
-    spec = ModelSpec(name_or_path=r.model, dtype="float32")
+    spec = ModelSource(name_or_path=r.model, dtype="float32")
     samples: list[list[str]] = [[] for _ in train]
     for j in range(r.sampling.samples):
         settings = GenerationSettings(max_new_tokens=r.sampling.max_new_tokens, do_sample=True,

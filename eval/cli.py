@@ -93,7 +93,7 @@ def cmd_generate(args) -> int:
     else:
         if not args.out:
             raise ConfigError("--out DIR is required with --model (with --run the outputs go to RUN_DIR/eval)")
-        spec = g.ModelSpec(name_or_path=args.model, revision=args.revision, trust_remote_code=args.trust_remote_code,
+        spec = g.ModelSource(name_or_path=args.model, revision=args.revision, trust_remote_code=args.trust_remote_code,
                            dtype=args.dtype or "auto", adapter=args.adapter, tokenizer=args.tokenizer,
                            chat_template=template)
         out = Path(args.out)

@@ -1,6 +1,6 @@
 """Outputs of a base model (plus an optional LoRA adapter) for an instruction set, in AlpacaEval's format.
 
-    spec = spec_from_run("runs/dpo-gemma")           # or ModelSpec("google/gemma-7b", adapter="...")
+    spec = spec_from_run("runs/dpo-gemma")           # or ModelSource("google/gemma-7b", adapter="...")
     info = generate_outputs(spec, instructions, "runs/dpo-gemma/eval", GenerationSettings(max_new_tokens=512))
 
 Each instruction becomes one user message rendered with the model's chat template
@@ -34,7 +34,7 @@ from mpo.errors import ConfigError, FileFormatError, InputError
 from mpo.provenance import run_info
 from mpo.run_folder import is_done, read_failed, write_json_atomic
 
-from llm import shipped
+from llm import hf, shipped
 from llm.checks import check_adapter_folder, check_model_source, check_tokenizer_source
 from mpo.inputs import check_range
 
@@ -45,11 +45,12 @@ log = logging.getLogger("eval.generate")
 OUTPUTS_FILE = "model_outputs.json"
 PARTIAL_FILE = "model_outputs.partial.jsonl"
 META_FILE = "generation.json"
-DTYPES = ("auto", "bfloat16", "float16", "float32")
+DTYPES = hf.DTYPES
+REMOTE_FIX = "pass --trust-remote-code"
 
 
 @dataclass
-class ModelSpec:
+class ModelSource:
     """What to load: base model, optional PEFT adapter, tokenizer and chat template."""
 
     name_or_path: str
@@ -124,8 +125,8 @@ def read_run_json(run_dir) -> dict:
 
 
 def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = None,
-                  chat_template: str | None = None) -> ModelSpec:
-    """The ModelSpec of a training run's folder (run.json, adapter/ or model/, optional tokenizer/).
+                  chat_template: str | None = None) -> ModelSource:
+    """The ModelSource of a training run's folder (run.json, adapter/ or model/, optional tokenizer/).
 
     The layout is the one ``mpo train`` writes (llm/runner.py): run.json with the model and tokenizer
     records, ``status`` and ``weights`` ("adapter" or "model"), the final LoRA adapter in adapter/ (full
@@ -167,7 +168,7 @@ def spec_from_run(run_dir, trust_remote_code: bool = False, dtype: str | None = 
                               f"saved with save_pretrained in adapter/ (or pass --model and --adapter)")
     else:
         check_adapter_folder(adapter, f"{run_dir}: adapter")
-    return ModelSpec(
+    return ModelSource(
         name_or_path=name, revision=revision, trust_remote_code=trust_remote_code, dtype=dtype or run_dtype,
         adapter=str(adapter) if adapter is not None else None,
         tokenizer=str(saved_tok) if saved_tok.is_dir() else tok_name,
@@ -188,30 +189,12 @@ def resolve_device(device: str) -> str:
     return device
 
 
-def torch_dtype(name: str):
-    import torch
-
-    aliases = {"bf16": "bfloat16", "fp16": "float16", "half": "float16", "fp32": "float32", "float": "float32"}
-    name = aliases.get(name, name)
-    if name not in DTYPES:
-        raise ConfigError(f"dtype {name!r} is not one of {', '.join(DTYPES)}")
-    return "auto" if name == "auto" else getattr(torch, name)
-
-
-def load_tokenizer(spec: ModelSpec):
-    from transformers import AutoTokenizer
-
+def load_tokenizer(spec: ModelSource):
     src = spec.tokenizer or spec.name_or_path
-    check_tokenizer_source(src, "--tokenizer" if spec.tokenizer and not spec.run_dir else "the tokenizer")
-    try:
-        tok = AutoTokenizer.from_pretrained(shipped.resolve(src), revision=spec.tokenizer_revision,
-                                            trust_remote_code=spec.trust_remote_code)
-    except (OSError, ValueError, KeyError) as e:
-        if "custom code" in str(e) or "trust_remote_code" in str(e):
-            raise ConfigError(f"the tokenizer {src!r} needs code from the model repository; read it, then pass "
-                              f"--trust-remote-code if you trust it") from None
-        raise InputError(f"could not load the tokenizer {src!r}: {str(e).splitlines()[0][:300]} (offline? pass a "
-                         f"local folder, or the run's tokenizer/)") from None
+    what = "--tokenizer" if spec.tokenizer and not spec.run_dir else "the tokenizer"
+    check_tokenizer_source(src, what)
+    tok = hf.load_tokenizer(src, what, REMOTE_FIX, revision=spec.tokenizer_revision,
+                            trust_remote_code=spec.trust_remote_code)
     if spec.chat_template is not None:
         tok.chat_template = spec.chat_template
     if not tok.chat_template:
@@ -225,23 +208,13 @@ def load_tokenizer(spec: ModelSpec):
     return tok
 
 
-def load_model(spec: ModelSpec, device: str, merge_adapter: bool = True):
-    from transformers import AutoModelForCausalLM
-
-    check_model_source(spec.name_or_path, "--model" if not spec.run_dir else f"{spec.run_dir}: model",
-                       spec.trust_remote_code, remote_fix="pass --trust-remote-code")
+def load_model(spec: ModelSource, device: str, merge_adapter: bool = True):
+    what = "--model" if not spec.run_dir else f"{spec.run_dir}: model"
+    check_model_source(spec.name_or_path, what, spec.trust_remote_code, remote_fix=REMOTE_FIX)
     if spec.adapter:
         check_adapter_folder(spec.adapter, "--adapter" if not spec.run_dir else f"{spec.run_dir}: adapter")
-    try:
-        model = AutoModelForCausalLM.from_pretrained(shipped.resolve(spec.name_or_path), revision=spec.revision,
-                                                     trust_remote_code=spec.trust_remote_code,
-                                                     dtype=torch_dtype(spec.dtype))
-    except (OSError, ValueError, KeyError) as e:
-        if "custom code" in str(e) or "trust_remote_code" in str(e):
-            raise ConfigError(f"the model {spec.name_or_path!r} needs code from the model repository; read it, then "
-                              f"pass --trust-remote-code if you trust it") from None
-        raise InputError(f"could not load the model {spec.name_or_path!r}: {str(e).splitlines()[0][:300]} "
-                         f"(offline? pass a local folder)") from None
+    model = hf.load_causal_lm(spec.name_or_path, what, REMOTE_FIX, revision=spec.revision,
+                              trust_remote_code=spec.trust_remote_code, dtype=hf.torch_dtype(spec.dtype))
     if spec.adapter:
         from peft import PeftModel
 
@@ -293,7 +266,7 @@ def generation_config(settings: GenerationSettings, tokenizer, model=None):
 # -- generation ----------------------------------------------------------------------------------------
 
 
-def _spec_record(spec: ModelSpec) -> dict:
+def _spec_record(spec: ModelSource) -> dict:
     rec = dataclasses.asdict(spec)
     rec["chat_template"] = None  # recorded as text + hash separately
     prov = shipped.provenance(spec.name_or_path)
@@ -332,7 +305,7 @@ def _read_partial(path: Path, fingerprint: str, n: int, restart: bool) -> dict[i
     return {i: o for i, o in done.items() if 0 <= i < n}
 
 
-def generate_outputs(spec: ModelSpec, instructions: Sequence[dict], out_dir, settings: GenerationSettings,
+def generate_outputs(spec: ModelSource, instructions: Sequence[dict], out_dir, settings: GenerationSettings,
                      name: str, dataset: str = "custom", instructions_info: dict | None = None,
                      device: str = "auto", overwrite: bool = False, restart: bool = False,
                      on_batch: Callable[[int, int], None] | None = None) -> dict:

@@ -6,14 +6,15 @@ import importlib.util
 import logging
 from pathlib import Path
 
-from mpo.errors import ConfigError, InputError
+from mpo.errors import ConfigError
 
 from mpo.inputs import read_text
 
-from . import shipped
+from . import hf, shipped
 from .recipe import CHAT_TEMPLATES, LLMRecipe, ModelSpec, PeftSpec, TokenizerSpec
 
 log = logging.getLogger("llm")
+REMOTE_FIX = "set model.trust_remote_code: true"
 
 
 def resolve_chat_template(spec: TokenizerSpec, tokenizer) -> str | None:
@@ -28,26 +29,11 @@ def resolve_chat_template(spec: TokenizerSpec, tokenizer) -> str | None:
     return read_text(Path(t).expanduser(), "tokenizer.chat_template")
 
 
-def _load_error(e: Exception, what: str, name: str, remote_key: str) -> Exception:
-    """A loading failure of transformers as a project error naming the key and the fix."""
-    msg = str(e).strip().splitlines()[0][:300] if str(e).strip() else type(e).__name__
-    if "trust_remote_code" in str(e) or "custom code" in str(e):
-        return ConfigError(f"{what}: {name} needs code from the model repository; read that code first, then set "
-                           f"{remote_key}: true if you trust it, or use a model transformers supports natively")
-    return InputError(f"{what}: could not load {name!r}: {msg} (a Hub id needs the network or the HF cache; a "
-                      f"local folder must hold what save_pretrained writes)")
-
-
 def load_tokenizer(spec: TokenizerSpec, model: ModelSpec):
-    from transformers import AutoTokenizer
-
     name = spec.name_or_path or model.name_or_path
-    try:
-        tok = AutoTokenizer.from_pretrained(shipped.resolve(name), revision=spec.revision if spec.name_or_path else model.revision,
-                                            trust_remote_code=model.trust_remote_code)
-    except (OSError, ValueError, KeyError) as e:
-        raise _load_error(e, "tokenizer.name_or_path" if spec.name_or_path else "model.name_or_path", name,
-                          "model.trust_remote_code") from None
+    tok = hf.load_tokenizer(name, "tokenizer.name_or_path" if spec.name_or_path else "model.name_or_path", REMOTE_FIX,
+                            revision=spec.revision if spec.name_or_path else model.revision,
+                            trust_remote_code=model.trust_remote_code)
     template = resolve_chat_template(spec, tok)
     if template is not None:
         tok.chat_template = template
@@ -60,12 +46,6 @@ def load_tokenizer(spec: TokenizerSpec, model: ModelSpec):
     return tok
 
 
-def torch_dtype(name: str):
-    import torch
-
-    return {"auto": "auto", "bfloat16": torch.bfloat16, "float16": torch.float16, "float32": torch.float32}[name]
-
-
 def quantization_config(spec: ModelSpec):
     """QLoRA's 4-bit NF4 with double quantisation, computing in the model's dtype (bitsandbytes needed)."""
     if not spec.load_in_4bit:
@@ -76,16 +56,14 @@ def quantization_config(spec: ModelSpec):
     import torch
     from transformers import BitsAndBytesConfig
 
-    compute = torch_dtype(spec.dtype)
+    compute = hf.torch_dtype(spec.dtype)
     return BitsAndBytesConfig(load_in_4bit=True, bnb_4bit_quant_type="nf4", bnb_4bit_use_double_quant=True,
                               bnb_4bit_compute_dtype=torch.bfloat16 if compute == "auto" else compute)
 
 
 def load_model(spec: ModelSpec):
     """The base causal LM (not yet wrapped with PEFT)."""
-    from transformers import AutoModelForCausalLM
-
-    kwargs = {"revision": spec.revision, "trust_remote_code": spec.trust_remote_code, "dtype": torch_dtype(spec.dtype)}
+    kwargs = {"revision": spec.revision, "trust_remote_code": spec.trust_remote_code, "dtype": hf.torch_dtype(spec.dtype)}
     if spec.attn_implementation:
         kwargs["attn_implementation"] = spec.attn_implementation
     q = quantization_config(spec)
@@ -96,10 +74,7 @@ def load_model(spec: ModelSpec):
         kwargs["quantization_config"] = q
         if torch.cuda.is_available():  # 4-bit weights are placed as they load: on this process's GPU
             kwargs["device_map"] = {"": PartialState().local_process_index}
-    try:
-        model = AutoModelForCausalLM.from_pretrained(shipped.resolve(spec.name_or_path), **kwargs)
-    except (OSError, ValueError, KeyError) as e:
-        raise _load_error(e, "model.name_or_path", spec.name_or_path, "model.trust_remote_code") from None
+    model = hf.load_causal_lm(spec.name_or_path, "model.name_or_path", REMOTE_FIX, **kwargs)
     if q is not None:
         from peft import prepare_model_for_kbit_training
 

@@ -34,7 +34,8 @@ from mpo.recipe import dump_yaml
 from mpo.run_folder import (FAILED, RunFolder, is_done, mark_done, mark_failed, read_done, read_failed, replace_dir,
                             temporary_dir, write_json_atomic, write_text_atomic)
 
-from . import shipped
+from . import hf, shipped
+from .model import REMOTE_FIX
 from .checks import check_adapter_folder, check_model_source, check_target_modules, check_tokenizer_source, meta_model
 from .recipe import CHAT_TEMPLATES, LLMRecipe, load_recipe, resolved
 
@@ -121,7 +122,7 @@ def dpo_config(r: LLMRecipe, i: int, stage_dir: Path, has_eval: bool):
         eval_strategy="steps" if (has_eval and t.eval_steps) else "no", eval_steps=t.eval_steps,
         precompute_ref_log_probs=t.precompute_ref_log_probs and obj.needs_reference,
         dataloader_num_workers=t.dataloader_num_workers, report_to=t.report_to or "none", use_cpu=t.use_cpu,
-        seed=r.seed, data_seed=r.seed, beta=float(obj.params.get("beta", 0.1)), dataset_num_proc=r.data.num_proc,
+        seed=r.seed, data_seed=r.seed, beta=obj.beta if obj.beta is not None else 0.1, dataset_num_proc=r.data.num_proc,
         run_name=f"{r.name}/{st.name}",
     )
     kw[ckpt_key] = t.gradient_checkpointing
@@ -343,11 +344,7 @@ def _save_weights(trainer, final: Path, main: bool):
 def _load_stage_result(model, sdir: Path, r: LLMRecipe):
     """The model as a finished stage left it."""
     if r.peft is None:
-        from transformers import AutoModelForCausalLM
-
-        from .model import torch_dtype
-
-        return AutoModelForCausalLM.from_pretrained(str(sdir / "model"), dtype=torch_dtype(r.model.dtype))
+        return hf.load_causal_lm(str(sdir / "model"), f"{sdir}: model", REMOTE_FIX, dtype=hf.torch_dtype(r.model.dtype))
     from accelerate.utils import is_peft_model
     from peft import PeftModel, set_peft_model_state_dict
     from peft.utils import load_peft_weights
@@ -361,25 +358,22 @@ def _load_stage_result(model, sdir: Path, r: LLMRecipe):
 def load_trained(run_dir, device: str | None = None):
     """(model, tokenizer) of a finished run: the base model with RUN_DIR/adapter (or RUN_DIR/model)."""
     import torch
-    from transformers import AutoModelForCausalLM, AutoTokenizer
-
-    from .model import torch_dtype
 
     run_dir = Path(run_dir)
     if not is_done(run_dir):
         raise ConfigError(f"{run_dir}: not a finished run (no DONE marker)")
     info = json.loads((run_dir / "run.json").read_text())
-    tok = AutoTokenizer.from_pretrained(str(run_dir / "tokenizer"))
+    tok = hf.load_tokenizer(str(run_dir / "tokenizer"), f"{run_dir}: tokenizer", REMOTE_FIX)
     m = info["model"]
-    dtype = torch_dtype(m["dtype"])
+    dtype = hf.torch_dtype(m["dtype"])
     if (run_dir / "adapter").is_dir():
         from peft import PeftModel
 
-        base = AutoModelForCausalLM.from_pretrained(shipped.resolve(m["name_or_path"]), revision=m["revision"],
-                                                    trust_remote_code=m["trust_remote_code"], dtype=dtype)
+        base = hf.load_causal_lm(m["name_or_path"], f"{run_dir}: model", REMOTE_FIX, revision=m["revision"],
+                                 trust_remote_code=m["trust_remote_code"], dtype=dtype)
         model = PeftModel.from_pretrained(base, str(run_dir / "adapter"))
     else:
-        model = AutoModelForCausalLM.from_pretrained(str(run_dir / "model"), dtype=dtype)
+        model = hf.load_causal_lm(str(run_dir / "model"), f"{run_dir}: model", REMOTE_FIX, dtype=dtype)
     model.eval()
     if device:
         model.to(torch.device(device))

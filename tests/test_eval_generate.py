@@ -5,7 +5,7 @@ import shutil
 
 import pytest
 
-from eval.generate import GenerationSettings, ModelSpec, generate_outputs, spec_from_run
+from eval.generate import GenerationSettings, ModelSource, generate_outputs, spec_from_run
 from mpo.cli import main
 from mpo.errors import ConfigError, FileFormatError
 
@@ -44,7 +44,7 @@ def test_run_folder_to_alpaca_eval_format(tiny_assets, offline, tmp_path, capsys
 
 def test_adapter_changes_outputs_and_batching_does_not(tiny_assets, offline, tmp_path):
     inst = _instr(tiny_assets)
-    base = ModelSpec(str(tiny_assets["base"]), dtype="float32")
+    base = ModelSource(str(tiny_assets["base"]), dtype="float32")
     spec = spec_from_run(tiny_assets["run_dpo"])
     a = generate_outputs(spec, inst, tmp_path / "a", GenerationSettings(**SETTINGS), name="a", device="cpu")
     b = generate_outputs(spec, inst, tmp_path / "b", GenerationSettings(max_new_tokens=6, batch_size=1), name="a",
@@ -68,8 +68,8 @@ def test_model_generation_defaults_are_not_inherited(tiny_assets, offline, tmp_p
     GenerationConfig(do_sample=True, temperature=50.0, top_k=0, repetition_penalty=5.0).save_pretrained(hot)
     inst = _instr(tiny_assets)
     s = GenerationSettings(**SETTINGS)
-    generate_outputs(ModelSpec(str(hot)), inst, tmp_path / "x", s, name="x", device="cpu")
-    generate_outputs(ModelSpec(str(tiny_assets["base"])), inst, tmp_path / "y", s, name="x", device="cpu")
+    generate_outputs(ModelSource(str(hot)), inst, tmp_path / "x", s, name="x", device="cpu")
+    generate_outputs(ModelSource(str(tiny_assets["base"])), inst, tmp_path / "y", s, name="x", device="cpu")
     assert _outputs(tmp_path / "x") == _outputs(tmp_path / "y")
 
 
@@ -162,7 +162,7 @@ def test_full_fine_tuning_run_folder(tiny_assets, offline, tmp_path):
     assert spec.adapter is None and spec.name_or_path == str(run / "model")
     generate_outputs(spec, _instr(tiny_assets), tmp_path / "o", GenerationSettings(**SETTINGS), name="f",
                      device="cpu")
-    generate_outputs(ModelSpec(str(tiny_assets["base"])), _instr(tiny_assets), tmp_path / "b",
+    generate_outputs(ModelSource(str(tiny_assets["base"])), _instr(tiny_assets), tmp_path / "b",
                      GenerationSettings(**SETTINGS), name="f", device="cpu")
     assert _outputs(tmp_path / "o") == _outputs(tmp_path / "b")
 
@@ -175,11 +175,11 @@ def test_tokenizer_without_chat_template_is_an_error(tiny_assets, offline, tmp_p
     (plain / "tokenizer_config.json").write_text(json.dumps(cfg))
     (plain / "chat_template.jinja").unlink(missing_ok=True)
     with pytest.raises(ConfigError, match="no chat template; pass --chat-template"):
-        generate_outputs(ModelSpec(str(plain)), _instr(tiny_assets), tmp_path / "o", GenerationSettings(**SETTINGS),
+        generate_outputs(ModelSource(str(plain)), _instr(tiny_assets), tmp_path / "o", GenerationSettings(**SETTINGS),
                          name="p", device="cpu")
     tpl = tmp_path / "t.jinja"
     tpl.write_text("{% for m in messages %}<|user|> {{ m['content'] }} {% endfor %}<|assistant|> ")
-    meta = generate_outputs(ModelSpec(str(plain), chat_template=tpl.read_text()), _instr(tiny_assets)[:2],
+    meta = generate_outputs(ModelSource(str(plain), chat_template=tpl.read_text()), _instr(tiny_assets)[:2],
                             tmp_path / "o", GenerationSettings(**SETTINGS), name="p", device="cpu")
     assert meta["chat_template"] == tpl.read_text()
 
@@ -193,7 +193,7 @@ def test_official_set_offline_says_how_to_proceed(offline, capsys, tmp_path):
 def test_template_that_refuses_a_system_prompt(tiny_assets, offline, tmp_path):
     tpl = ("{% for m in messages %}{% if m['role'] == 'system' %}{{ raise_exception('System role not supported') }}"
            "{% endif %}<|user|> {{ m['content'] }} {% endfor %}<|assistant|> ")
-    spec = ModelSpec(str(tiny_assets["base"]), chat_template=tpl)
+    spec = ModelSource(str(tiny_assets["base"]), chat_template=tpl)
     with pytest.raises(ConfigError, match="cannot render an instruction with --system-prompt.*System role not supported"):
         generate_outputs(spec, _instr(tiny_assets), tmp_path / "o",
                          GenerationSettings(**SETTINGS, system_prompt="be brief"), name="p", device="cpu")

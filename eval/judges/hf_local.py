@@ -39,13 +39,13 @@ def _load(model_name, revision, tokenizer_name, trust_remote_code, dtype, device
     key = (model_name, revision, tokenizer_name, trust_remote_code, dtype, device, adapter)
     if key in _LOADED:
         return _LOADED[key]
-    from ..generate import ModelSpec, load_model, resolve_device
+    from ..generate import ModelSource, load_model, resolve_device
     from mpo.errors import InputError
 
     from transformers import AutoTokenizer
 
     dev = resolve_device(device)
-    spec = ModelSpec(name_or_path=model_name, revision=revision, trust_remote_code=trust_remote_code, dtype=dtype,
+    spec = ModelSource(name_or_path=model_name, revision=revision, trust_remote_code=trust_remote_code, dtype=dtype,
                      adapter=adapter)
     try:
         tok = AutoTokenizer.from_pretrained(tokenizer_name or model_name, revision=None if tokenizer_name else revision,
