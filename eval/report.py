@@ -32,9 +32,7 @@ from mpo.run_folder import write_json_atomic, write_text_atomic
 log = logging.getLogger("eval.report")
 
 LABEL_KEYS = ("objective", "model", "dataset")
-DISPLAY = {"dpo": "DPO", "ipo": "IPO", "cpo": "CPO", "orpo": "ORPO", "simpo": "SimPO", "rdpo": "R-DPO",
-           "sft": "SFT", "kto": "KTO", "rrhf": "RRHF", "slic": "SLiC", "lpo": "LPO", "fdpo": "f-DPO",
-           "ta_mpo": "TA-MPO", "mpo_1s": "MPO (one-step)", "mpo_2s": "MPO (two-step)"}
+
 
 
 @dataclass
@@ -135,7 +133,10 @@ TA_MPO_NUMBER = {"linear": 1, "quadratic": 2, "sigmoid": 3}   # the thesis's (1)
 
 
 def display_objective(name: str, schedule: str | None = None) -> str:
-    base = DISPLAY.get(str(name).lower(), str(name))
+    from mpo.objectives import SPECS
+
+    spec = SPECS.get(str(name).lower())
+    base = spec.display if spec is not None else str(name)
     if Path(str(name)).suffix == ".json":
         base = Path(str(name)).stem
     if schedule and str(name).lower() == "ta_mpo" and schedule in TA_MPO_NUMBER:

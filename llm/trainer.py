@@ -63,11 +63,6 @@ def as_objective(objective: Any) -> mpo.Objective:
     raise ConfigError(f"objective: expected an mpo.Objective, a name, a dict or an objective file, got {objective!r}")
 
 
-def length_normalises(obj: mpo.Objective) -> bool:
-    """Whether the objective's preference term sees length-averaged log-likelihoods (for rewards)."""
-    return bool(obj.params.get("length_normalize", False)) or obj.name in ("simpo",)
-
-
 class MPOTrainer(DPOTrainer):
     """Preference optimisation with any ``mpo`` objective (Mirror Preference Optimization).
 
@@ -101,7 +96,8 @@ class MPOTrainer(DPOTrainer):
             if args.precompute_ref_log_probs and not self.objective.needs_reference:
                 log.info("objective %r needs no reference: precompute_ref_log_probs is ignored", self.objective.name)
                 args.precompute_ref_log_probs = False
-        self.reward_beta = float(self.objective.params.get("beta", args.beta if args is not None else 0.1))
+        beta = self.objective.beta
+        self.reward_beta = beta if beta is not None else float(args.beta if args is not None else 0.1)
 
         patch = contextlib.nullcontext()
         if not self.objective.needs_reference and ref_model is None and peft_config is None and not is_peft_model(model):
@@ -289,7 +285,7 @@ class MPOTrainer(DPOTrainer):
         rc, rr = chosen_logps.detach(), rejected_logps.detach()
         if ref_chosen is not None:
             rc, rr = rc - ref_chosen, rr - ref_rejected
-        if length_normalises(self.objective):
+        if self.objective.length_normalizes:
             rc, rr = rc / len_chosen.clamp(min=1), rr / len_rejected.clamp(min=1)
         chosen_rewards, rejected_rewards = self.reward_beta * rc, self.reward_beta * rr
         m["rewards/chosen"].append(gather(chosen_rewards).mean().item())

@@ -21,6 +21,7 @@ Options shared by several objectives:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from types import SimpleNamespace
@@ -83,6 +84,8 @@ class Spec:
     two_step: bool = False  # trained after an SFT stage in the thesis (section 4.2): DPO, IPO, SimPO, R-DPO, ...
     chosen_only: bool = False  # the loss never reads the rejected log-likelihood (SFT): trainers may skip its gradient
     doc: str = ""
+    display: str = ""  # the name tables show (DISPLAY_NAMES)
+    length_averaged: bool = False  # its preference term always reads length-averaged log-likelihoods (SimPO)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -280,6 +283,15 @@ SPECS: dict[str, Spec] = {
     ]
 }
 
+# What tables call each objective, and which always read length-averaged log-likelihoods (SimPO); set on
+# the specs here, in one place, rather than in each table's code.
+DISPLAY_NAMES = {"sft": "SFT", "dpo": "DPO", "ipo": "IPO", "cpo": "CPO", "orpo": "ORPO", "rdpo": "R-DPO",
+                 "simpo": "SimPO", "rrhf": "RRHF", "slic": "SLiC", "lpo": "LPO", "kto": "KTO", "fdpo": "f-DPO",
+                 "mpo_2s": "MPO (two-step)", "mpo_1s": "MPO (one-step)", "ta_mpo": "TA-MPO"}
+LENGTH_AVERAGED = ("simpo",)
+SPECS = {name: dataclasses.replace(s, display=DISPLAY_NAMES.get(name, name), length_averaged=name in LENGTH_AVERAGED)
+         for name, s in SPECS.items()}
+
 
 # ------------------------------------------------------------------------------------------------
 # Resolving hyper-parameters
@@ -386,6 +398,23 @@ class Objective:
     @property
     def needs_progress(self) -> bool:
         return self.spec.needs_progress
+
+    @property
+    def display_name(self) -> str:
+        """What tables call it (``DPO``, ``SimPO``, ``TA-MPO``)."""
+        return self.spec.display
+
+    @property
+    def length_normalizes(self) -> bool:
+        """Whether its preference term reads length-averaged log-likelihoods (SimPO always; others when
+        ``length_normalize`` is set): what a trainer's logged rewards should be averaged like."""
+        return self.spec.length_averaged or bool(self.params.get("length_normalize", False))
+
+    @property
+    def beta(self) -> float | None:
+        """Its inverse temperature ``beta``, the scale of a trainer's implicit rewards; None without one."""
+        b = self.params.get("beta")
+        return None if b is None else float(b)
 
     @property
     def chosen_only(self) -> bool:

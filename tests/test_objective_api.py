@@ -239,3 +239,14 @@ def test_params_that_are_not_a_mapping_are_refused(params, tmp_path):
     f.write_text(json.dumps({"format": "mpo-objective", "version": 1, "objective": {"name": "dpo", "params": params}}))
     with pytest.raises(FileFormatError, match=rf"{f.name}: objective 'dpo': params must be a mapping"):
         mpo.load_objective(f)
+
+
+def test_objective_facts_live_on_the_objective():
+    """Display names, length-averaging and beta are read from the objective (trainer, tables), not by name."""
+    assert mpo.objective("simpo").display_name == "SimPO" and mpo.objective("ta_mpo").display_name == "TA-MPO"
+    assert mpo.objective("simpo").length_normalizes and not mpo.objective("dpo").length_normalizes
+    assert mpo.objective("dpo", length_normalize=True).length_normalizes
+    assert mpo.objective("dpo", beta=0.3).beta == 0.3 and mpo.objective("sft").beta is None
+    from eval.report import display_objective
+
+    assert display_objective("simpo") == "SimPO" and display_objective("ta_mpo", "quadratic").startswith("TA-MPO")
