@@ -35,8 +35,8 @@ from pathlib import Path
 
 from mpo.plots import save as save_figure
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, is_done, write_json_atomic
+from mpo.recipe import start_run
+from mpo.run_folder import is_done, write_json_atomic
 from mpo.statistics import mean_se
 
 from .build import outputs, write_jsonl
@@ -54,8 +54,8 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
     from eval.report import write_report
 
     r = resolved(recipe, source)
-    folder = RunFolder(r.output_dir)
-    if not folder.start(dump_yaml(r), command="bench-llm", name=r.name, seed=r.seed):
+    folder, started = start_run(r, "bench-llm", source, name=r.name)
+    if not started:
         return folder.path
     _quiet_libraries()
     timings: dict = {}

@@ -34,8 +34,8 @@ from pathlib import Path
 
 from mpo.plots import save as save_figure
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml, label_folder
-from mpo.run_folder import RunFolder, is_done, write_json_atomic
+from mpo.recipe import label_folder, start_run
+from mpo.run_folder import is_done, write_json_atomic
 
 from .build import build, distinct_instructions, outputs, setting_rows, write_jsonl
 from .recipe import LLMBenchRecipe, judge_overrides, load_recipe, resolved
@@ -80,8 +80,8 @@ def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
     from eval.report import write_report
 
     r = resolved(recipe, source)
-    folder = RunFolder(r.output_dir)
-    if not folder.start(dump_yaml(r), command="bench-llm", name=r.name, seed=r.seed):
+    folder, started = start_run(r, "bench-llm", source, name=r.name)
+    if not started:
         return folder.path
     _quiet_libraries()
     timings: dict = {}

@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from mpo.errors import ConfigError
-from mpo.recipe import dump_yaml, load
-from mpo.run_folder import RunFolder, atomic_path, is_done, mark_done, write_json_atomic
+from mpo.recipe import load, start_run
+from mpo.run_folder import atomic_path, is_done, mark_done, write_json_atomic
 from mpo.statistics import mean_se
 
 from .recipe import BenchRecipe, objective_folder, resolved
@@ -77,9 +77,9 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         source = source or str(recipe)
         recipe = load_recipe(recipe, overrides)
     r = resolved(recipe, source)
-    folder = RunFolder(r.output_dir)
+    folder, started = start_run(r, "bench-run", source)
     run_dir = folder.path
-    if not folder.start(dump_yaml(r), kind="bench-run", recipe=source, seed=r.seed):
+    if not started:
         return run_dir
 
     # Validated; from here on jax and mujoco load.

@@ -308,6 +308,17 @@ def dump_yaml(obj) -> str:
 # -- the one path ---------------------------------------------------------------------------------------
 
 
+def start_run(r, kind: str, source: str | None = None, **info):
+    """The preamble every run command shares once its recipe is resolved: the run folder at
+    ``r.output_dir`` started with the resolved recipe, the run's kind, the recipe file and the seed
+    (``mpo.run_folder.RunFolder.start``: a different recipe there is refused). Returns (folder, started);
+    started is False when the folder holds this recipe's finished run."""
+    from .run_folder import RunFolder
+
+    folder = RunFolder(r.output_dir)
+    return folder, folder.start(dump_yaml(r), kind=kind, recipe=source, seed=r.seed, **info)
+
+
 def load(path, overrides: list[str] = (), kind: str | tuple[str, ...] | None = None):
     """Read, merge ``base:`` files, apply overrides, validate: what every command does with a recipe.
     Returns whatever the kind's builder returns; ``kind`` (if given) is the kind (or the kinds) the

@@ -24,7 +24,7 @@ import warnings
 from pathlib import Path
 
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml
+from mpo.recipe import start_run
 from mpo.run_folder import RunFolder, json_safe, write_text_atomic
 from mpo.statistics import mean_se
 
@@ -66,8 +66,8 @@ def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
 
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
     r = resolved(recipe)
-    folder = RunFolder(r.output_dir)
-    if not folder.start(dump_yaml(r), kind="rl-ampo", recipe=source, seed=r.seed):
+    folder, started = start_run(r, "rl-ampo", source)
+    if not started:
         return folder.path
     results = evaluate(folder, r, r.ampo.envs, r.ampo.rows, r.seed)
     write_text_atomic(folder.path / "table.md", table(r, results))

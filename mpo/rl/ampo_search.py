@@ -44,8 +44,8 @@ import math
 from pathlib import Path
 
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, json_safe, write_text_atomic
+from mpo.recipe import start_run
+from mpo.run_folder import json_safe, write_text_atomic
 
 from mpo.plots import plot_fitness, pyplot, save
 from .recipe import AMPORowSpec, RLRecipe, learned_row_name, resolved, search_config
@@ -116,8 +116,8 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     from .ampo_run import evaluate, plot_curves, table
 
     r = resolved(recipe)
-    folder = RunFolder(r.output_dir)
-    if not folder.start(dump_yaml(r), kind="rl-ampo-search", recipe=source, seed=r.seed):
+    folder, started = start_run(r, "rl-ampo-search", source)
+    if not started:
         return folder.path
     searches = {}
     for env in r.search.envs:

@@ -24,8 +24,8 @@ import math
 from pathlib import Path
 
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, json_safe
+from mpo.recipe import start_run
+from mpo.run_folder import json_safe
 
 from .recipe import NetworkSpec, RLRecipe, n_agents, resolved
 
@@ -51,9 +51,9 @@ def make_network(n: NetworkSpec, n_agents_override: int | None = None, kappa: fl
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
     """Chapter 2's checks the recipe names (``method: dnpg``); returns the run folder."""
     r = resolved(recipe)
-    folder = RunFolder(r.output_dir)
+    folder, started = start_run(r, "rl-dnpg", source)
     run_dir = folder.path
-    if not folder.start(dump_yaml(r), kind="rl-dnpg", recipe=source, seed=r.seed):
+    if not started:
         return run_dir
 
     from tqdm import tqdm

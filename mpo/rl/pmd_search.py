@@ -33,8 +33,8 @@ from typing import Callable, NamedTuple
 import numpy as np
 
 from mpo.provenance import run_info
-from mpo.recipe import dump_yaml
-from mpo.run_folder import RunFolder, json_safe, write_text_atomic
+from mpo.recipe import start_run
+from mpo.run_folder import json_safe, write_text_atomic
 from mpo.statistics import mean_se
 
 from mpo.plots import plot_fitness, pyplot, save
@@ -157,8 +157,8 @@ def run(recipe: RLRecipe, source: str | None = None) -> Path:
     from tqdm import tqdm
 
     r = resolved(recipe)
-    folder = RunFolder(r.output_dir)
-    if not folder.start(dump_yaml(r), kind="rl-pmd-search", recipe=source, seed=r.seed):
+    folder, started = start_run(r, "rl-pmd-search", source)
+    if not started:
         return folder.path
     b = backend(r)
     where = folder.path / "search"
