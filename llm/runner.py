@@ -145,6 +145,27 @@ def dpo_config(r: LLMRecipe, i: int, stage_dir: Path, has_eval: bool):
 # ---------------------------------------------------------------------------------------------------
 
 
+@dataclasses.dataclass
+class LLMRun:
+    """What every stage of a run reads, made once by ``prepare`` (the heavy stack loaded, the data built
+    and checked, the run folder described)."""
+
+    r: LLMRecipe
+    run_dir: Path
+    stage_dirs: list
+    objectives: list
+    configs: list  # each stage's DPOConfig
+    state: object  # accelerate's PartialState
+    tokenizer: object
+    train_ds: object
+    eval_ds: object
+    info: dict  # run.json's entries while it runs
+
+    @property
+    def main(self) -> bool:
+        return self.state.is_main_process
+
+
 def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), source: str | None = None,
           callbacks: list = (), quiet: bool = False) -> Path:
     """Run every stage of ``recipe`` (a validated recipe or a recipe file); returns the run folder.
@@ -155,24 +176,33 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     elif overrides:
         raise ConfigError("train(): overrides apply to a recipe file; apply them before validating a recipe object")
     r = resolved(recipe, source)
-    run_dir = Path(r.output_dir)
-    folder = RunFolder(run_dir)
-    text = dump_yaml(r)
-
+    folder = RunFolder(r.output_dir)
     # A finished run returns here, before torch, transformers or TRL are imported.
-    if not folder.check(text):
-        return run_dir
-    refuse_failed(run_dir)
+    if not folder.check(dump_yaml(r)):
+        return folder.path
+    refuse_failed(folder.path)
     preflight(r, source)  # model, tokenizer, adapter and chat template files: before anything heavy loads
 
-    # Everything is validated; from here on the heavy stack loads.
+    run = prepare(r, folder)
+    model = start_model(r)
+    summaries = []
+    for i in range(len(r.stages)):
+        model, summary = train_stage(run, i, model, callbacks, quiet)
+        summaries.append(summary)
+    finish(run, summaries)
+    return run.run_dir
+
+
+def prepare(r: LLMRecipe, folder: RunFolder) -> LLMRun:
+    """Everything validated; the heavy stack loads: each stage's training arguments, the tokenizer and the
+    data (checked before the run folder is written, so bad rows leave nothing behind), then run.json."""
     from accelerate import PartialState
     from transformers import set_seed
 
     from .data import build_data, is_conversational_dataset
-    from .model import load_model, load_tokenizer, lora_config, model_record
-    from .trainer import MPOTrainer
+    from .model import load_tokenizer, model_record
 
+    run_dir = folder.path
     stage_dirs = [run_dir / "stages" / r.stage_dir_name(i) for i in range(len(r.stages))]
     objectives = [r.stage_objective(i) for i in range(len(r.stages))]
     # Bad training arguments fail now, before data or weights load. The configs also set up the
@@ -180,9 +210,7 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     # first one stays alive while the model loads, which lets DeepSpeed ZeRO-3 partition it as it loads.
     configs = [dpo_config(r, i, stage_dirs[i], bool(r.data.eval)) for i in range(len(r.stages))]
     state = PartialState()
-    main = state.is_main_process
 
-    # Tokenizer and data are checked before the run folder is written: bad rows leave nothing behind.
     set_seed(r.seed)
     tokenizer = load_tokenizer(r.tokenizer, r.model)
     data_stats: dict = {}
@@ -201,12 +229,18 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
             "datasets": [d.name for d in r.data.train],  # the training mixture's names (mpo eval report's labels)
             "data": {"train_rows": len(train_ds), "eval_rows": len(eval_ds) if eval_ds is not None else 0,
                      "identical_pairs_dropped": dropped, "datasets": data_stats}}
-    if main:
-        folder.describe(text, command="train", **info)  # only now: bad rows have left nothing behind
+    if state.is_main_process:
+        folder.describe(dump_yaml(r), command="train", **info)  # only now: bad rows have left nothing behind
         tok_dir = run_dir / "tokenizer"
         tmp = temporary_dir(tok_dir)
         tokenizer.save_pretrained(str(tmp))
         replace_dir(tmp, tok_dir)
+    return LLMRun(r, run_dir, stage_dirs, objectives, configs, state, tokenizer, train_ds, eval_ds, info)
+
+
+def start_model(r: LLMRecipe):
+    """The model the first stage starts from: the base model, with the recipe's adapter if it names one."""
+    from .model import load_model
 
     model = load_model(r.model)
     if r.peft is not None and r.model.adapter is None:
@@ -215,78 +249,83 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
         from peft import PeftModel
 
         model = PeftModel.from_pretrained(model, r.model.adapter, is_trainable=True)
+    return model
 
-    summaries = []
-    for i, st in enumerate(r.stages):
-        sdir = stage_dirs[i]
-        if is_done(sdir):
-            log.info("stage %s: finished earlier, loading its result", st.name)
-            model = _load_stage_result(model, sdir, r)
-            summaries.append(read_done(sdir))
-            continue
-        obj = objectives[i]
-        args = configs[i]
-        mlog = MetricsLog(run_dir / "metrics.jsonl", st.name, i, enabled=main)
-        resume = last_complete_checkpoint(sdir / "checkpoints")
-        step = None
-        if resume is not None:
-            step = json.loads((resume / CHECKPOINT_COMPLETE).read_text()).get("global_step", 0)
-            log.info("stage %s: resuming from %s", st.name, resume)
-            mlog.drop_after(step)
-        else:
-            mlog.drop_after(-1)  # a stage restarted from scratch logs afresh
-        from accelerate.utils import is_peft_model
 
-        peft_config = lora_config(r.peft) if (r.peft is not None and not is_peft_model(model)) else None
-        ref_model = None
-        if r.peft is None and obj.needs_reference and not args.precompute_ref_log_probs:
-            ref_model = copy.deepcopy(model).eval()  # full fine-tuning: the model as this stage starts
-            for p in ref_model.parameters():
-                p.requires_grad_(False)
-        log.info("stage %d/%d %s: objective %s", i + 1, len(r.stages), st.name, obj.describe())
-        trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=train_ds, eval_dataset=eval_ds,
-                             processing_class=tokenizer, peft_config=peft_config,
-                             callbacks=[mlog.callback, *callbacks], objective=obj)
-        if quiet:
-            from transformers.trainer_callback import PrinterCallback, ProgressCallback
+def train_stage(run: LLMRun, i: int, model, callbacks=(), quiet: bool = False):
+    """Stage ``i`` from ``model`` (loaded from its folder if it finished earlier, resumed from its last
+    complete checkpoint if it was interrupted); returns (the model it leaves, its DONE summary)."""
+    from accelerate.utils import is_peft_model
 
-            trainer.remove_callback(PrinterCallback)
-            trainer.remove_callback(ProgressCallback)
-        try:
-            trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
-        except NonFiniteError as e:
-            if main:
-                record_failure(run_dir, info, st.name, i, trainer.state.global_step + 1, str(e))
-            raise
-        model = trainer.model
-        if is_peft_model(model) and "ref" in model.peft_config:
-            model.delete_adapter("ref")  # the reference copy of this stage; the next stage makes its own
-        totals = trainer.stage_totals()  # the whole stage, also when it was resumed
-        summary = {"stage": st.name, "global_step": trainer.state.global_step, "max_steps": trainer.state.max_steps,
-                   "train_loss": trainer.stage_train_loss(), "objective": obj.to_dict(),
-                   "reference_forward_passes": totals["reference_forward_passes"],
-                   "resumed_from_step": step if resume is not None else None}
-        if eval_ds is not None:
-            summary["eval"] = trainer.evaluate()
-        _save_weights(trainer, sdir / ("adapter" if r.peft is not None else "model"), main)
-        if main:
-            mark_done(sdir, **summary)
-        state.wait_for_everyone()
-        summaries.append(summary)
-        del trainer
+    from .model import lora_config
+    from .trainer import MPOTrainer
 
-    final = run_dir / ("adapter" if r.peft is not None else "model")
-    if main:
-        last = stage_dirs[-1] / final.name
+    r, st, sdir = run.r, run.r.stages[i], run.stage_dirs[i]
+    if is_done(sdir):
+        log.info("stage %s: finished earlier, loading its result", st.name)
+        return _load_stage_result(model, sdir, r), read_done(sdir)
+    obj, args = run.objectives[i], run.configs[i]
+    mlog = MetricsLog(run.run_dir / "metrics.jsonl", st.name, i, enabled=run.main)
+    resume = last_complete_checkpoint(sdir / "checkpoints")
+    step = None
+    if resume is not None:
+        step = json.loads((resume / CHECKPOINT_COMPLETE).read_text()).get("global_step", 0)
+        log.info("stage %s: resuming from %s", st.name, resume)
+        mlog.drop_after(step)
+    else:
+        mlog.drop_after(-1)  # a stage restarted from scratch logs afresh
+    peft_config = lora_config(r.peft) if (r.peft is not None and not is_peft_model(model)) else None
+    ref_model = None
+    if r.peft is None and obj.needs_reference and not args.precompute_ref_log_probs:
+        ref_model = copy.deepcopy(model).eval()  # full fine-tuning: the model as this stage starts
+        for p in ref_model.parameters():
+            p.requires_grad_(False)
+    log.info("stage %d/%d %s: objective %s", i + 1, len(r.stages), st.name, obj.describe())
+    trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=run.train_ds, eval_dataset=run.eval_ds,
+                         processing_class=run.tokenizer, peft_config=peft_config,
+                         callbacks=[mlog.callback, *callbacks], objective=obj)
+    if quiet:
+        from transformers.trainer_callback import PrinterCallback, ProgressCallback
+
+        trainer.remove_callback(PrinterCallback)
+        trainer.remove_callback(ProgressCallback)
+    try:
+        trainer.train(resume_from_checkpoint=str(resume) if resume is not None else None)
+    except NonFiniteError as e:
+        if run.main:
+            record_failure(run.run_dir, run.info, st.name, i, trainer.state.global_step + 1, str(e))
+        raise
+    model = trainer.model
+    if is_peft_model(model) and "ref" in model.peft_config:
+        model.delete_adapter("ref")  # the reference copy of this stage; the next stage makes its own
+    totals = trainer.stage_totals()  # the whole stage, also when it was resumed
+    summary = {"stage": st.name, "global_step": trainer.state.global_step, "max_steps": trainer.state.max_steps,
+               "train_loss": trainer.stage_train_loss(), "objective": obj.to_dict(),
+               "reference_forward_passes": totals["reference_forward_passes"],
+               "resumed_from_step": step if resume is not None else None}
+    if run.eval_ds is not None:
+        summary["eval"] = trainer.evaluate()
+    _save_weights(trainer, sdir / ("adapter" if r.peft is not None else "model"), run.main)
+    if run.main:
+        mark_done(sdir, **summary)
+    run.state.wait_for_everyone()
+    del trainer
+    return model, summary
+
+
+def finish(run: LLMRun, summaries: list) -> None:
+    """The last stage's weights as the run's, run.json "done", then DONE."""
+    final = run.run_dir / ("adapter" if run.r.peft is not None else "model")
+    if run.main:
+        last = run.stage_dirs[-1] / final.name
         tmp = temporary_dir(final)
         shutil.copytree(last, tmp)
         replace_dir(tmp, final)
-        write_json_atomic(run_dir / "run.json", run_info(command="train", **{**info, "status": "done",
-                                                                             "stages_done": summaries}))
-        mark_done(run_dir, stages=[s["stage"] for s in summaries])
-    state.wait_for_everyone()
-    log.info("run complete: %s", run_dir)
-    return run_dir
+        write_json_atomic(run.run_dir / "run.json", run_info(command="train", **{**run.info, "status": "done",
+                                                                                 "stages_done": summaries}))
+        mark_done(run.run_dir, stages=[s["stage"] for s in summaries])
+    run.state.wait_for_everyone()
+    log.info("run complete: %s", run.run_dir)
 
 
 # ---------------------------------------------------------------------------------------------------
