@@ -61,11 +61,12 @@ import shutil
 import time
 import zipfile
 from pathlib import Path
-from typing import Mapping
+from typing import Literal, Mapping
 
 import numpy as np
 
 from mpo.errors import ConfigError, FileFormatError
+from mpo.recipe import SAFE_NAME
 from mpo.run_folder import atomic_path, is_done, mark_done, replace_dir, temporary_dir
 from mpo.statistics import mean_se
 
@@ -86,11 +87,23 @@ def _versions() -> str:
 
 @dataclasses.dataclass(frozen=True)
 class Setting:
-    """One column of a results table: which pool, and how labels are corrupted."""
+    """One column of a results table: which pool, and how labels are corrupted. The one type for a
+    setting: a recipe's ``settings`` entries are these (``bench_mujoco.recipe``), and so are a
+    dataset's label files' keys."""
 
     name: str
-    kind: str  # base | noisy | mixed
-    flip: float = 0.0
+    kind: Literal["base", "noisy", "mixed"]
+    flip: float = 0.0  # noisy: probability of flipping each label
+
+    def __post_init__(self):
+        if not SAFE_NAME.fullmatch(self.name) or ".." in self.name:
+            raise ConfigError(f"name: letters, digits, '_', '.' or '-' (it names a folder), got {self.name!r}")
+        if self.kind not in ("base", "noisy", "mixed"):
+            raise ConfigError(f"kind: base, noisy or mixed, got {self.kind!r}")
+        if self.kind == "noisy" and not 0.0 < self.flip < 1.0:
+            raise ConfigError(f"flip: a noisy setting needs a flip probability in (0, 1), got {self.flip}")
+        if self.kind != "noisy" and self.flip:
+            raise ConfigError(f"flip: only noisy settings flip labels (this one is {self.kind!r}); remove flip")
 
     @property
     def pool(self) -> str:

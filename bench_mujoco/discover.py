@@ -199,7 +199,7 @@ def prepare(r: DiscoverRecipe, source: str | None = None):
     from .tasks import get_task
 
     task = get_task(r.task, **r.task_params)
-    setting = ds.Setting(r.setting.name, r.setting.kind, r.setting.flip)
+    setting = r.setting
     pool_dir = build_datasets(_dataset_view(r), task)[setting.pool]
     pool = ds.read_pool(pool_dir)
     data = ds.preference_arrays(pool, ds.read_labels(pool_dir, setting, r.dataset.judge_temperature))

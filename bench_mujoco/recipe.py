@@ -25,6 +25,8 @@ from mpo import recipe as core
 from mpo.errors import ConfigError, check_positive, nearest
 from mpo.recipe import ObjectiveSpec, build, fail
 
+from .dataset import Setting
+
 EXPERTS_DIR = Path(__file__).resolve().parent / "experts"
 
 
@@ -52,19 +54,7 @@ class TrajectoryDataSpec:
                               f"got {self.judge_temperature}")
 
 
-@dataclass
-class SettingSpec:
-    name: str
-    kind: Literal["base", "noisy", "mixed"]
-    flip: float = 0.0  # noisy: probability of flipping each label
-
-    def __post_init__(self):
-        if not core.SAFE_NAME.fullmatch(self.name) or ".." in self.name:
-            raise ConfigError(f"name: letters, digits, '_', '.' or '-' (it names a folder), got {self.name!r}")
-        if self.kind == "noisy" and not 0.0 < self.flip < 1.0:
-            raise ConfigError(f"flip: a noisy setting needs a flip probability in (0, 1), got {self.flip}")
-        if self.kind != "noisy" and self.flip:
-            raise ConfigError(f"flip: only noisy settings flip labels (this one is {self.kind!r}); remove flip")
+SettingSpec = Setting  # a recipe's setting is the dataset's (bench_mujoco.dataset.Setting)
 
 
 @dataclass

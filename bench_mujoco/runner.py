@@ -51,7 +51,7 @@ def build_datasets(r: BenchRecipe, task) -> dict:
     settings share the base pool)."""
     from . import dataset as ds
 
-    settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
+    settings = list(r.settings)
     return {pool: ds.build_pool(r.dataset.cache_dir, task, r.agents.good, r.agents.bad, pool, r.dataset.rows,
                                 r.dataset.trajectory_length, dataset_seed(r), [s for s in settings if s.pool == pool],
                                 r.dataset.judge_temperature, nthread=r.nthread)
@@ -105,7 +105,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
 
     # 1. Datasets: one trajectory pool per pool kind (base settings share one), labels per setting.
     t0 = time.time()
-    settings = [ds.Setting(s.name, s.kind, s.flip) for s in r.settings]
+    settings = list(r.settings)
     pools = build_datasets(r, task)
     timing["datasets_s"] = round(time.time() - t0, 1)
     write_json_atomic(run_dir / "datasets.json", {
