@@ -147,10 +147,6 @@ class BenchRecipe:
     def objective(self, i: int, setting: str) -> "mpo.Objective":
         return _objective(self.objectives[i], setting, "<recipe>", f"objectives.{i}")
 
-    def stages(self, i: int, setting: str) -> list[tuple["mpo.Objective", int]]:
-        """[(objective, epochs), ...] of entry ``i`` in ``setting``."""
-        return [(obj, ep) for obj, ep, _ in _plan(self, i, setting, "<recipe>")]
-
     def plan(self, i: int, setting: str) -> list[tuple["mpo.Objective", int, float]]:
         """[(objective, epochs, learning rate), ...] of entry ``i`` in ``setting``."""
         return _plan(self, i, setting, "<recipe>")
@@ -202,10 +198,6 @@ def plan_stages(own: "mpo.Objective", stages: list[RowStageSpec] | None, trainin
     return [(own, t.epochs, lr)]
 
 
-def _stages(r: BenchRecipe, i: int, setting: str, source: str) -> list:
-    return [(obj, ep) for obj, ep, _ in _plan(r, i, setting, source)]
-
-
 def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
     """The validated recipe, or a ConfigError naming file, key path, what was expected, nearest key."""
     r = build(BenchRecipe, data, source)
@@ -245,8 +237,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
                 raise fail(source, f"objectives.{i}.setting_params.{s}",
                             f"no such setting; settings are {', '.join(setting_names)}.{nearest(s, setting_names)}")
         for s in setting_names:
-            stages = _stages(r, i, s, source)
-            for j, (obj, _) in enumerate(stages):
+            for j, (obj, _, _) in enumerate(_plan(r, i, s, source)):
                 if obj.needs_reference and j == 0 and r.training.init == "random":
                     raise fail(source, f"objectives.{i}",
                                 f"{obj.name!r} needs a reference policy, but agents start from random "

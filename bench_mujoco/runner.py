@@ -130,10 +130,11 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
 
     # 3. Every cell: train the agents together, evaluate them, write the cell's files.
     cells = [(s, i, spec) for s in settings for i, spec in enumerate(r.objectives)]
+    plans = {(s.name, i): r.plan(i, s.name) for s, i, _ in cells}  # each cell's stages, built once
     # one compiled program for every pair objective of the run (a lax.switch picks the cell's own)
-    program = offline.one_program(obj for s, i, _ in cells for obj, _, _ in r.plan(i, s.name))
-    shared = SharedStages({SharedStages.key(s.name, plan[0]) for s, i, _ in cells
-                           for plan in [r.plan(i, s.name)] if len(plan) > 1} - {None})
+    program = offline.one_program(obj for plan in plans.values() for obj, _, _ in plan)
+    shared = SharedStages({SharedStages.key(name, plan[0]) for (name, _), plan in plans.items() if len(plan) > 1}
+                          - {None})
     bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
     results = []
     trained_agents = 0
@@ -153,7 +154,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
             norm = offline.dataset_normalizer(pool["obs"], pool["length"])
             init = offline.initial_params(config, r.training.agents, "random", r.seed, normalizer=norm)
         stages = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr, program_objectives=program)
-                  for j, (obj, ep, lr) in enumerate(r.plan(i, s.name))]
+                  for j, (obj, ep, lr) in enumerate(plans[(s.name, i)])]
         optimizer = offline.OptimizerSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
         ebar = tqdm(total=sum(st.epochs for st in stages), unit="epoch", leave=False, position=1,
                     desc=f"  {r.training.agents} agents")

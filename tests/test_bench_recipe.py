@@ -44,7 +44,7 @@ def _build(data, source="r.yaml"):
 
 
 def _plan(recipe, i, setting="base"):
-    return [(obj.name, epochs) for obj, epochs in recipe.stages(i, setting)]
+    return [(obj.name, epochs) for obj, epochs, _ in recipe.plan(i, setting)]
 
 
 def test_a_minimal_recipe_gets_the_thesis_defaults(base, bad_agent):
@@ -164,7 +164,7 @@ def test_default_stage_plans(base):
     assert _plan(r, 0) == [("sft", 12)]
     assert _plan(r, 1) == [("sft", 10), ("dpo", 2)]
     assert _plan(r, 2) == [("cpo", 12)]
-    assert r.stages(1, "base")[1][0].params["beta"] == 0.1
+    assert r.plan(1, "base")[1][0].params["beta"] == 0.1
     r = _build({**base, "training": {"epochs": 5, "sft_epochs": 3}})
     assert _plan(r, 1) == [("sft", 3), ("dpo", 2)] and _plan(r, 2) == [("cpo", 5)]
 
@@ -176,7 +176,7 @@ def test_explicit_stages_with_self(base):
     data["objectives"][1]["params"] = {"beta": 0.7}
     r = _build(data)
     assert _plan(r, 1) == [("sft", 4), ("dpo", 1), ("ipo", 2)]
-    stages = r.stages(1, "noisy")
+    stages = r.plan(1, "noisy")
     assert stages[1][0].params["beta"] == 0.7  # 'self' is the entry's own objective, with its parameters
     assert stages[2][0].params["tau"] == 0.1  # another named objective: its defaults
 
@@ -187,7 +187,7 @@ def test_setting_params_override_in_that_setting_only(base):
     r = _build(data)
     assert r.objective(1, "base").params["beta"] == 0.1
     assert r.objective(1, "noisy").params["beta"] == 0.5
-    assert r.stages(1, "noisy")[1][0].params["beta"] == 0.5 and r.stages(1, "base")[1][0].params["beta"] == 0.1
+    assert r.plan(1, "noisy")[1][0].params["beta"] == 0.5 and r.plan(1, "base")[1][0].params["beta"] == 0.1
     assert r.objective(2, "noisy").params == r.objective(2, "base").params  # other entries untouched
 
 

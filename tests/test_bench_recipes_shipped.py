@@ -25,7 +25,7 @@ def test_recipe_validates(path):
     res = resolved(r, str(path))
     assert all(o.stages for o in res.objectives)
     for i, o in enumerate(r.objectives):
-        plan = r.stages(i, r.settings[0].name)
+        plan = [(obj, ep) for obj, ep, _ in r.plan(i, r.settings[0].name)]
         assert sum(ep for _, ep in plan) == r.training.epochs
         if plan[-1][0].two_step and plan[-1][0].name != "sft":
             assert plan[0][0].name == "sft" and plan[0][1] == r.training.sft_epochs
