@@ -103,7 +103,7 @@ def train_generator(r: LLMBenchRecipe, name: str, base: Path, data: Path, out: P
 
     overrides = [*r.generators.overrides, f"model.name_or_path={base}", f"data.train.0.name={data}",
                  f"output_dir={out}", f"name=generator-{name}", f"seed={r.seed}"]
-    run_dir = train(r.generators.recipe, overrides, quiet=True)
+    run_dir = train(r.generators.recipe, overrides, show_progress=False)
     return run_dir / "model"
 
 

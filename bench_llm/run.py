@@ -206,7 +206,7 @@ def train_cell(row, cell: Path, start_model: Path, data: Path, name: str, seed: 
     if read_failed(cell) is None:
         try:
             train(row.recipe, [*row.overrides, f"model.name_or_path={start_model}", f"data.train.0.name={data}",
-                               f"output_dir={cell}", f"name={name}", f"seed={seed}"], quiet=True)
+                               f"output_dir={cell}", f"name={name}", f"seed={seed}"], show_progress=False)
             return None
         except NonFiniteError:
             pass

@@ -167,9 +167,10 @@ class LLMRun:
 
 
 def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), source: str | None = None,
-          callbacks: list = (), quiet: bool = False) -> Path:
+          callbacks: list = (), show_progress: bool = True) -> Path:
     """Run every stage of ``recipe`` (a validated recipe or a recipe file); returns the run folder.
-    ``quiet``: no per-run progress bar or printed logs (metrics.jsonl has them), for callers that run many."""
+    ``show_progress`` false: no per-run progress bar or printed logs (metrics.jsonl has them), for callers
+    that run many (the name every long-running function of the project uses for this switch)."""
     if not isinstance(recipe, LLMRecipe):
         source = source or str(recipe)
         recipe = load_recipe(recipe, overrides)
@@ -187,7 +188,7 @@ def train(recipe: LLMRecipe | str | os.PathLike, overrides: list[str] = (), sour
     model = start_model(r)
     summaries = []
     for i in range(len(r.stages)):
-        model, summary = train_stage(run, i, model, callbacks, quiet)
+        model, summary = train_stage(run, i, model, callbacks, show_progress)
         summaries.append(summary)
     finish(run, summaries)
     return run.run_dir
@@ -252,7 +253,7 @@ def start_model(r: LLMRecipe):
     return model
 
 
-def train_stage(run: LLMRun, i: int, model, callbacks=(), quiet: bool = False):
+def train_stage(run: LLMRun, i: int, model, callbacks=(), show_progress: bool = True):
     """Stage ``i`` from ``model`` (loaded from its folder if it finished earlier, resumed from its last
     complete checkpoint if it was interrupted); returns (the model it leaves, its DONE summary)."""
     from accelerate.utils import is_peft_model
@@ -284,7 +285,7 @@ def train_stage(run: LLMRun, i: int, model, callbacks=(), quiet: bool = False):
     trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=run.train_ds, eval_dataset=run.eval_ds,
                          processing_class=run.tokenizer, peft_config=peft_config,
                          callbacks=[mlog.callback, *callbacks], objective=obj)
-    if quiet:
+    if not show_progress:
         from transformers.trainer_callback import PrinterCallback, ProgressCallback
 
         trainer.remove_callback(PrinterCallback)
