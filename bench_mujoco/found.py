@@ -135,9 +135,28 @@ def read_run(run_dir) -> dict:
     return write_reading(run_dir, mpo.load_objective(run_dir / "objective.json"), prepare(r, source))
 
 
-if __name__ == "__main__":
+def main(argv) -> int:
+    from mpo.errors import MPOError
+
     from .xla_cpu import pin_xla_cpu
 
+    if not argv:
+        print("usage: python -m bench_mujoco.found RUN_DIR [RUN_DIR ...]  (finished mpo discover run folders)",
+              file=sys.stderr)
+        return 2
     pin_xla_cpu()
-    for d in sys.argv[1:]:
-        print(d, json.dumps(read_run(d)["closest"]))
+    for d in argv:
+        if not (Path(d) / "objective.json").is_file() or not (Path(d) / "resolved_recipe.yaml").is_file():
+            print(f"{d}: not a finished search's run folder (it needs objective.json and resolved_recipe.yaml, "
+                  "which mpo discover writes)", file=sys.stderr)
+            return 2
+        try:
+            print(d, json.dumps(read_run(d)["closest"]))
+        except MPOError as e:
+            print(f"{d}: {e}", file=sys.stderr)
+            return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(sys.argv[1:]))
