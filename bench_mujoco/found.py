@@ -112,8 +112,15 @@ def write_reading(run_dir, found: mpo.Objective, prepared) -> dict:
     from mpo.run_folder import write_json_atomic
 
     run_dir, p = Path(run_dir), prepared
+    if found.needs_reference or found.needs_progress:  # its field depends on a reference or a schedule
+        out = {"closest": None, "note": f"not computed: {found.name} reads a reference policy or the training's "
+                                        "progress, which the search's start has not met"}
+        write_json_atomic(run_dir / "closest.json", out)
+        return out
     lengths = np.stack([p.data["len_c"], p.data["len_r"]], 1)
-    out = {"closest": closest(found, p.start_logps, lengths, {**KNOWN, "the search's start": p.space.base}),
+    others = {**KNOWN, **({} if p.space.base.needs_reference or p.space.base.needs_progress
+                          else {"the search's start": p.space.base})}
+    out = {"closest": closest(found, p.start_logps, lengths, others),
            "pairs": int(len(p.start_logps)),
            "note": "cosine similarity of the gradient fields over the training pairs at the start agent's log-likelihoods"}
     write_json_atomic(run_dir / "closest.json", out)

@@ -157,6 +157,8 @@ def test_judge_probability_is_reproducible():
 
 _TRAIN = """
 import hashlib, json, numpy as np
+from bench_mujoco.xla_cpu import pin_xla_cpu
+pin_xla_cpu()  # as every command does before JAX starts
 import mpo
 from bench_mujoco import offline
 from bench_mujoco.policy import PolicyConfig, init_params
