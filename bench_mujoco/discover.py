@@ -236,21 +236,10 @@ def _space(r: DiscoverRecipe, source, start_logps):
     space = build_space(r.search, source or "<recipe>", norm)
     if space.kind != "learned" or r.search.margin_norm is not None:
         return space
-    rms = float(np.sqrt(np.mean(start_margins(space.base, start_logps) ** 2)))
+    from .found import margins
+
+    rms = float(np.sqrt(np.mean(margins(space.base, start_logps) ** 2)))
     return build_space(r.search, source or "<recipe>", norm, [0.0, max(rms, 1e-3)])
-
-
-def start_margins(obj, logps: np.ndarray) -> np.ndarray:
-    """What g reads on each pair (N, 2) under the objective's start (mpo_1s: phi^-1(lw) - phi^-1(ll);
-    ta_mpo: beta times that, minus gamma; mpo_2s: beta times that, the reference's terms left out: they
-    are the same agent's at the stage's start, so this is the scale the margins can grow to)."""
-    p = obj.params
-    u, sq = p["phi_inv"], p.get("squash_density", False)
-    lw, ll = np.asarray(logps[:, 0], np.float64), np.asarray(logps[:, 1], np.float64)
-    d = np.asarray(u(np, lw, sq) - u(np, ll, sq), np.float64)
-    if obj.name == "ta_mpo":
-        return p["beta"] * d - p["gamma"]
-    return p["beta"] * d if obj.name == "mpo_2s" else d
 
 
 def _short(space, theta) -> str:

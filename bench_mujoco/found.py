@@ -67,6 +67,19 @@ def closest(found: mpo.Objective, logps: np.ndarray, lengths: np.ndarray, others
     return dict(sorted(out.items(), key=lambda kv: -(kv[1] if kv[1] is not None else -2)))
 
 
+def margins(obj: mpo.Objective, logps: np.ndarray) -> np.ndarray:
+    """What g reads on each pair (N, 2) under ``obj`` (mpo_1s: phi^-1(lw) - phi^-1(ll);
+    ta_mpo: beta times that, minus gamma; mpo_2s: beta times that, the reference's terms left out: they
+    are the same agent's at the stage's start, so this is the scale the margins can grow to)."""
+    p = obj.params
+    u, sq = p["phi_inv"], p.get("squash_density", False)
+    lw, ll = np.asarray(logps[:, 0], np.float64), np.asarray(logps[:, 1], np.float64)
+    d = np.asarray(u(np, lw, sq) - u(np, ll, sq), np.float64)
+    if obj.name == "ta_mpo":
+        return p["beta"] * d - p["gamma"]
+    return p["beta"] * d if obj.name == "mpo_2s" else d
+
+
 def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, path) -> Path | None:
     """The three slope panels (see the module doc) for an objective of the 1S-MPO class."""
     from mpo.plots import pyplot, save
@@ -88,17 +101,16 @@ def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, 
         ax.plot(np.concatenate([lw, ll]), np.zeros(2 * len(lw)), "|", color="0.5", ms=6, label="training pairs")
         ax.set_xlabel("log-likelihood l (nats, start agent)")
         ax.set_title(what, fontsize=9)
-    margins = {label: np.asarray(obj.params["phi_inv"](np, lw, sq) - obj.params["phi_inv"](np, ll, sq), np.float64)
-               for label, obj in (("found", found), ("start", start))}
-    xs = np.linspace(float(min(m.min() for m in margins.values())), float(max(m.max() for m in margins.values())), 400)
-    hm = 1e-3 * max(float(np.std(margins["found"])), 1.0)
+    read = {"found": margins(found, logps), "start": margins(start, logps)}
+    xs = np.linspace(float(min(m.min() for m in read.values())), float(max(m.max() for m in read.values())), 400)
+    hm = 1e-3 * max(float(np.std(read["found"])), 1.0)
     ax = axes[2]
     for label, obj, style in (("found", found, "-"), ("start", start, "--")):
         g = obj.params["g"]
         ax.plot(xs, _slope(lambda x: np.asarray(g(np, x), np.float64), xs, hm), style, label=label)
     for label, slope in G_SLOPES.items():
         ax.plot(xs, slope(xs), ":", lw=1, label=label)
-    ax.plot(margins["found"], np.zeros_like(margins["found"]), "|", color="0.5", ms=6, label="pairs (found's margins)")
+    ax.plot(read["found"], np.zeros_like(read["found"]), "|", color="0.5", ms=6, label="pairs (found's margins)")
     ax.set_xlabel("margin x = phi^-1(lw) - phi^-1(ll)")
     ax.set_title("g'(x): how hard a pair with margin x is pushed", fontsize=9)
     for ax in axes:
