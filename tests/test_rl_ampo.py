@@ -27,7 +27,7 @@ def test_regression_target_is_npg_for_negentropy_and_projected_q_descent_for_l2(
     eta_prev, eta = 0.7, 1.3
     neg = potential("negentropy")
     lam = np.asarray(project(eta_prev * f, neg).lam)
-    t = np.asarray(regression_target(q, f, lam[:, None], eta_prev, eta, neg.phi_inv_zero))
+    t = np.asarray(regression_target(q, f, lam[:, None], eta_prev, eta, neg.phi_inv_zero, "eq14"))
     np.testing.assert_allclose(t, q + eta_prev / eta * f, rtol=1e-12)  # Example 3.7: Q-NPG
     # Example 3.6: with l2, Proj(eta f^{t+1}) for f^{t+1} = target is Proj(pi^t + eta Q)
     l2 = potential("l2")
@@ -37,7 +37,31 @@ def test_regression_target_is_npg_for_negentropy_and_projected_q_descent_for_l2(
                                atol=1e-12)
 
 
+@pytest.mark.parametrize("name", ["negentropy", "l2", "tsallis"])
+def test_grad_h_target_is_algorithm_1_and_gives_eq14s_policies(name):
+    """target: grad_h regresses on Q + grad h(pi^t) / eta_t (Algorithm 1, Line 1): log pi^t for the
+    negative entropy, so f stays at the scale of log-probabilities; it differs from eq. (14)'s target
+    by the state's lambda^t / eta_t only, so an exact regression gives the same next policy."""
+    from mpo.rl.ampo import regression_target
+    from mpo.rl.projections import potential, project
+
+    rng = np.random.default_rng(1)
+    q, f = rng.normal(size=(6, 4)), 3.0 * rng.normal(size=(6, 4)) + 20.0  # f far from normalised
+    eta_prev, eta = 0.8, 1.1
+    pot = potential(name)
+    prev = project(eta_prev * f, pot)
+    lam = np.asarray(prev.lam)[:, None]
+    grad_h = regression_target(q, f, lam, eta_prev, eta, pot.phi_inv_zero, "grad_h")
+    eq14 = regression_target(q, f, lam, eta_prev, eta, pot.phi_inv_zero, "eq14")
+    np.testing.assert_allclose(np.asarray(grad_h) - np.asarray(eq14), np.broadcast_to(lam / eta, q.shape), atol=1e-9)
+    np.testing.assert_allclose(np.asarray(project(eta * grad_h, pot).pi), np.asarray(project(eta * eq14, pot).pi),
+                               atol=1e-6)
+    if name == "negentropy":
+        np.testing.assert_allclose(grad_h, q + np.asarray(prev.log_pi) / eta, rtol=1e-12)
+
+
 @pytest.mark.parametrize("changes, message", [
+    ({"target": "eq13"}, "target: expected eq14"),
     ({"num_minibatches": 3}, "num_minibatches (3) must divide"),
     ({"total_timesteps": 10}, "below one update"),
     ({"loss": "ppo", "mirror_map": "l2"}, "loss: ppo trains the softmax policy"),
@@ -70,6 +94,21 @@ def test_ampo_learns_cartpole_in_a_few_updates():
     assert first < 40 and final_return(out, 0.2) > 2 * first  # a random CartPole policy lasts about 22 steps
     grown = run_seeds(cfg.replace(total_timesteps=4096, eta_growth=1.5, mirror_map="tsallis"), seeds=1)
     np.testing.assert_allclose(grown["eta"][0], 1.5 ** np.arange(4), rtol=1e-6)  # geometric step sizes
+
+
+@pytest.mark.slow
+def test_actor_stays_at_the_scale_of_log_probabilities_with_algorithm_1s_target():
+    """The late decline's cause (docs/rl.md): with eq. (14)'s target the actor's f adds up every
+    update's advantages and keeps growing; with Algorithm 1's grad h(pi^t) (the default) it stays at
+    the scale of log pi. Measured on CartPole with the negative entropy over 30 short updates."""
+    from mpo.rl.ampo import AMPOConfig, run_seeds
+
+    cfg = AMPOConfig(total_timesteps=30 * 4 * 64, num_envs=4, num_steps=64, update_epochs=4)
+    assert cfg.target == "grad_h"
+    scale = {t: run_seeds(cfg.replace(target=t), seeds=2)["f_taken_abs"] for t in ("grad_h", "eq14")}
+    assert scale["grad_h"][:, -5:].mean() < 1.0
+    assert scale["eq14"][:, -5:].mean() > 2 * scale["grad_h"][:, -5:].mean()
+    assert scale["eq14"][:, -5:].mean() > 2 * scale["eq14"][:, 5:10].mean()  # and still growing
 
 
 def test_progress_is_reported_once_per_update_and_changes_nothing():

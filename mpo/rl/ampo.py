@@ -11,17 +11,19 @@ Each update t (the loop below reads top to bottom, in the style of PureJaxRL):
    projection of eq. (13) (``mpo.rl.projections.project``) turns ``x = eta f`` into ``pi`` and the
    state's ``lambda``, the action is drawn from ``log pi`` (exact zeros of l2 or Tsallis are -inf
    logits, never drawn). Each step stores ``f[a]`` and ``lambda``: eq. (14)'s target needs them.
-2. **Advantages** by GAE (gamma, lambda), normalised over the batch, standing in for Q (as the
+2. **Advantages** by GAE (gamma, lambda), normalised per minibatch, standing in for Q (as the
    thesis's experiments and their public code do; a state-dependent shift of Q is absorbed by the
    projection's lambda).
-3. **Regression** (Algorithm 1, Line 1, in the form of eq. (14)) for ``update_epochs`` passes over
-   ``num_minibatches`` minibatches, on the taken action only::
+3. **Regression** (Algorithm 1, Line 1) for ``update_epochs`` passes over ``num_minibatches``
+   minibatches, on the taken action only::
 
-       f_new[a]  ~  A + max(eta_{t-1} f^t[a], phi^-1(0) - lambda^t) / eta_t
+       f_new[a]  ~  A + grad h(pi^t)[a] / eta_t  =  A + max(eta_{t-1} f^t[a] + lambda^t, phi^-1(0)) / eta_t
 
-   (the max is grad h(pi^t) = phi^-1(pi^t) up to lambda, ``projections.mirror_coordinates``; for the
-   negative entropy phi^-1(0) = -inf and the target is A + (eta_{t-1}/eta_t) f^t[a]: NPG), plus the
-   critic's clipped value loss; Adam with gradient clipping, learning rate annealed linearly.
+   (grad h(pi^t) = phi^-1(pi^t), ``projections.mirror_coordinates``; for the negative entropy it is
+   log pi^t and the update is Q-NPG), plus the critic's clipped value loss; Adam with gradient
+   clipping, learning rate annealed linearly. ``target: eq14`` drops lambda^t as eq. (14) does, which
+   changes nothing when the regression is exact but lets f add up every update's advantages; fitted on
+   the taken actions only, that run declines late (docs/rl.md, "AMPO's late decline").
 4. The next rollout uses ``eta_t = eta * eta_growth^t``: constant step sizes (``eta_growth`` 1) or
    geometrically growing ones (Theorem 4.3's linear rate needs ``eta_growth`` >= nu / (nu - 1)).
 
@@ -66,6 +68,8 @@ class AMPOConfig:
     ent_coef: float = 0.01               # ppo only
     hidden: int = 64
     projection_iters: int | None = None  # bisection halvings for maps without an exact projection
+    target: Literal["grad_h", "eq14"] = "grad_h"  # Algorithm 1's grad h(pi^t) (lambda^t in), or eq. (14)'s (left out)
+    normalize_advantages: bool = True    # per minibatch, as the thesis's public code does
 
     def __post_init__(self):
         check_positive(self, integers=("total_timesteps", "num_envs", "num_steps", "update_epochs", "num_minibatches",
@@ -79,6 +83,9 @@ class AMPOConfig:
         for k in ("gamma", "gae_lambda"):
             if not 0.0 <= getattr(self, k) <= 1.0:
                 raise ConfigError(f"{k}: expected a number in [0, 1], got {getattr(self, k)!r}")
+        if self.target not in ("eq14", "grad_h"):
+            raise ConfigError(f"target: expected eq14 (eq. (14) as written) or grad_h (Algorithm 1, Line 1: "
+                              f"grad h(pi^t), lambda^t included), got {self.target!r}")
         pot = self.potential()  # an unknown map or a bad parameter fails here
         if self.loss == "ppo" and pot.name != "log":
             raise ConfigError("loss: ppo trains the softmax policy; leave mirror_map: negentropy (the softmax's map)")
@@ -96,15 +103,26 @@ class AMPOConfig:
         return dataclasses.replace(self, **changes)
 
 
-def regression_target(q, f_taken, lam, eta_prev, eta, phi_inv_zero):
-    """Eq. (14)'s target for f^{t+1}(s, a): Q + max(eta_{t-1} f^t(s, a), phi^-1(0) - lambda^t_s) / eta_t.
+def regression_target(q, f_taken, lam, eta_prev, eta, phi_inv_zero, form: str = "grad_h"):
+    """The regression target for f^{t+1}(s, a), in one of two forms that give the same policies when
+    the regression is exact:
 
-    The max is grad h(pi^t)(a) - lambda^t_s (``projections.mirror_coordinates`` less the state's
-    shift, which the next projection absorbs). For the negative entropy phi^-1(0) = -inf and the
-    target is Q + (eta_{t-1} / eta_t) f^t: Q-NPG (Example 3.7); for l2 it is projected Q-descent's."""
+    - ``grad_h`` (the default): Q + max(eta_{t-1} f^t(s, a) + lambda^t_s, phi^-1(0)) / eta_t
+      = Q + grad h(pi^t)(a) / eta_t, Algorithm 1's Line 1 (and the thesis's public code). For the
+      negative entropy it is Q + log pi^t(a) / eta_t (Q-NPG, Example 3.7): f stays at the scale of
+      log-probabilities.
+    - ``eq14``: Q + max(eta_{t-1} f^t(s, a), phi^-1(0) - lambda^t_s) / eta_t, eq. (14) as written, the
+      state's shift lambda^t_s left out because the next projection absorbs it. For the negative
+      entropy it is Q + (eta_{t-1} / eta_t) f^t: f adds up every update's Q, which a network fitted on
+      the taken actions only does not follow exactly (the late decline of docs/rl.md).
+
+    Both give projected Q-descent for l2 (Example 3.6)."""
     from ..numerics import namespace
 
-    return q + namespace(q).maximum(eta_prev * f_taken, phi_inv_zero - lam) / eta
+    xp = namespace(q)
+    if form == "grad_h":
+        return q + xp.maximum(eta_prev * f_taken + lam, phi_inv_zero) / eta
+    return q + xp.maximum(eta_prev * f_taken, phi_inv_zero - lam) / eta
 
 
 class Transition(NamedTuple):
@@ -118,6 +136,7 @@ class Transition(NamedTuple):
     lam: Any        # lambda^t of the state: eq. (14)'s target
     returned: Any   # an episode ended here (LogWrapper)
     episode_return: Any
+    entropy: Any    # of pi^t at the state (a diagnostic: how close to deterministic)
 
 
 def make_env(name: str):
@@ -233,8 +252,9 @@ def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
                 take = lambda v: jnp.take_along_axis(v, action[:, None], axis=-1)[:, 0]  # noqa: E731
                 obs2, env_state, reward, done, info = jax.vmap(env.step, in_axes=(0, 0, 0, None))(
                     jax.random.split(k_step, cfg.num_envs), env_state, action, env_params)
+                entropy = -jnp.where(log_pi > -jnp.inf, jnp.exp(log_pi) * log_pi, 0.0).sum(-1)
                 tr = Transition(obs, action, reward, done, value, take(log_pi), take(f), lam,
-                                info["returned_episode"], info["returned_episode_returns"])
+                                info["returned_episode"], info["returned_episode_returns"], entropy)
                 return (env_state, obs2, key), tr
 
             (env_state, obs, key), traj = jax.lax.scan(step, (env_state, obs, key), None, cfg.num_steps)
@@ -257,7 +277,8 @@ def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
                 f, value = net.apply(params, tr.obs)
                 v_clipped = tr.value + jnp.clip(value - tr.value, -cfg.clip_eps, cfg.clip_eps)
                 value_loss = 0.5 * jnp.maximum((value - ret) ** 2, (v_clipped - ret) ** 2).mean()
-                adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                if cfg.normalize_advantages:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
                 if cfg.loss == "ppo":
                     logp = jax.nn.log_softmax(f)
                     logp_a = jnp.take_along_axis(logp, tr.action[:, None], axis=-1)[:, 0]
@@ -267,7 +288,7 @@ def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
                     actor = -surrogate.mean() - cfg.ent_coef * entropy
                 else:
                     f_a = jnp.take_along_axis(f, tr.action[:, None], axis=-1)[:, 0]
-                    target = regression_target(adv, tr.f_taken, tr.lam, eta_roll, eta_next, floor)
+                    target = regression_target(adv, tr.f_taken, tr.lam, eta_roll, eta_next, floor, cfg.target)
                     actor = ((f_a - jax.lax.stop_gradient(target)) ** 2).mean()
                 return actor + cfg.vf_coef * value_loss, (actor, value_loss)
 
@@ -295,7 +316,12 @@ def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
                                                    / jnp.maximum(ended, 1), jnp.nan),
                        "episodes": ended, "eta": eta_roll, "actor_loss": actor_loss.mean(),
                        "value_loss": value_loss.mean(),
-                       "taken_probability": jnp.exp(traj.log_pi).mean()}
+                       "taken_probability": jnp.exp(traj.log_pi).mean(),
+                       # diagnostics of a decline: the actor's output scale and the policy's entropy
+                       "f_taken_abs": jnp.abs(traj.f_taken).mean(), "entropy": traj.entropy.mean(),
+                       # the thesis's public code's curve: the last finished episode's return of every
+                       # environment at every step, averaged (longer episodes weigh more)
+                       "logged_return": traj.episode_return.mean()}
             if on_update is not None:
                 jax.debug.callback(on_update, t)
             return (params, opt_state, env_state, obs, key), metrics

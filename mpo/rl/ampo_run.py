@@ -31,6 +31,9 @@ from mpo.statistics import mean_se
 from .recipe import RLRecipe, resolved
 
 
+DIAGNOSTICS = ("f_taken_abs", "entropy", "logged_return", "taken_probability", "value_loss")
+
+
 def config_of(recipe: RLRecipe, env: str, row):
     from .ampo import AMPOConfig
 
@@ -61,7 +64,10 @@ def run_pair(recipe: RLRecipe, env: str, row, seed: int) -> dict:
             "env_steps_per_seed": steps, "seconds": seconds, "env_steps_per_second": steps * recipe.ampo.seeds / seconds,
             "final_return": mean, "final_return_se": se, "final_return_per_seed": per_seed.tolist(),
             "final_updates": max(1, int(math.ceil(recipe.ampo.final_fraction * ret.shape[1]))),
-            "episode_return": ret.tolist(), "episodes": np.asarray(curves["episodes"]).tolist()}
+            "episode_return": ret.tolist(), "episodes": np.asarray(curves["episodes"]).tolist(),
+            # per seed and update, to read a decline by: the actor's scale, the policy's entropy, the
+            # public code's time-weighted curve
+            **{k: np.asarray(curves[k]).tolist() for k in DIAGNOSTICS if k in curves}}
 
 
 def run(recipe: RLRecipe, source: str | None = None) -> Path:
