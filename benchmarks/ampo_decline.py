@@ -2,7 +2,7 @@
 look like (issue 28). Reads what ``mpo rl`` wrote (``curves/<env>/<row>.json``); trains nothing.
 
     mpo rl recipes/rl/ampo_decline_cpu.yaml
-    python benchmarks/ampo_decline.py runs/rl/ampo_decline_cpu [--threshold 300] [--drop 100]
+    python benchmarks/ampo_decline.py runs/rl/ampo_decline_cpu [MORE_RUN_DIRS] [--threshold 300] [--drop 100]
 
 Per (environment, row) it prints:
 
@@ -16,7 +16,8 @@ Per (environment, row) it prints:
 - ``logged``: the same final on the thesis's public code's curve (every environment's last finished
   episode at every step, averaged: longer episodes weigh more).
 
-Writes ``decline_<env>.png`` into the run folder: per row, the mean curve of the declining seeds and
+Several run folders are read as one table (their rows in order). Writes ``decline_<env>.png`` into
+the first run folder: per row, the mean curve of the declining seeds and
 of the others, and |f^t(a)| over training.
 """
 
@@ -78,21 +79,36 @@ def fmt_pair(p) -> str:
     return "-" if p is None else f"{p[0]:.3g} -> {p[1]:.3g}"
 
 
-def report(run_dir: Path, threshold: float | None, drop: float) -> str:
+def rows_of(run_dir: Path) -> tuple[float, dict[str, list[dict]]]:
+    """(final_fraction, {env: [row results in the recipe's order]}) of one run folder."""
     import yaml
 
     recipe = yaml.safe_load((run_dir / "resolved_recipe.yaml").read_text())
-    fraction = recipe["ampo"]["final_fraction"]
-    lines = []
+    out = {}
     for env_dir in sorted((run_dir / "curves").iterdir()):
-        env = env_dir.name
+        out[env_dir.name] = [json.loads((env_dir / f"{r['name']}.json").read_text()) for r in recipe["ampo"]["rows"]
+                             if (env_dir / f"{r['name']}.json").exists()]
+    return recipe["ampo"]["final_fraction"], out
+
+
+def report(run_dirs: list[Path], threshold: float | None, drop: float) -> str:
+    by_env: dict[str, list[dict]] = {}
+    fractions = set()
+    for d in run_dirs:
+        fraction, rows = rows_of(d)
+        fractions.add(fraction)
+        for env, xs in rows.items():
+            by_env.setdefault(env, []).extend(xs)
+    if len(fractions) > 1:
+        raise SystemExit(f"the run folders' final_fraction differ ({sorted(fractions)}): not one table")
+    fraction = fractions.pop()
+    lines = []
+    for env, rows in by_env.items():
         thr = threshold if threshold is not None else THRESHOLDS.get(env, -math.inf)
-        rows = [json.loads((env_dir / f"{r['name']}.json").read_text()) for r in recipe["ampo"]["rows"]
-                if (env_dir / f"{r['name']}.json").exists()]
         stats = [row_stats(x, fraction, thr, drop) for x in rows]
-        lines += [f"**{env}** ({run_dir.name}): final over the last {fraction:.0%} of updates; declining = a seed's best "
-                  f"window more than {drop:g} above its final; below = final under {thr:g}; |f(a)| and entropy at "
-                  f"the best window -> at the end", "",
+        lines += [f"**{env}** ({', '.join(d.name for d in run_dirs)}): final over the last {fraction:.0%} of updates; "
+                  f"declining = a seed's best window more than {drop:g} above its final; below = final under {thr:g}; "
+                  f"|f(a)| and entropy at the best window -> at the end", "",
                   "| row | seeds | final ± SE | median | best | gap | within 2 SE | declining | below | "
                   "|f(a)|, declining | |f(a)|, others | entropy, declining | entropy, others | public code's curve |",
                   "|---|---:|---:|---:|---:|---:|:---:|---:|---:|---:|---:|---:|---:|---:|"]
@@ -104,7 +120,7 @@ def report(run_dir: Path, threshold: float | None, drop: float) -> str:
                          f"{fmt_pair(s.get('entropy_declining'))} | {fmt_pair(s.get('entropy_others'))} | "
                          + ("-" if logged is None else f"{logged[0]:.1f} ± {logged[1] or 0:.1f}") + " |")
         lines.append("")
-        plot(run_dir, env, rows, stats)
+        plot(run_dirs[0], env, rows, stats)
     return "\n".join(lines)
 
 
@@ -137,11 +153,11 @@ def plot(run_dir: Path, env: str, rows: list[dict], stats: list[dict]) -> None:
 
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("run_dir", type=Path)
+    p.add_argument("run_dirs", type=Path, nargs="+", help="run folders of mpo rl (method: ampo), read as one table")
     p.add_argument("--threshold", type=float, default=None, help="a seed's final below this counts (default by env)")
     p.add_argument("--drop", type=float, default=100.0, help="a seed declines if its best window beats its final by more")
     a = p.parse_args(argv)
-    print(report(a.run_dir, a.threshold, a.drop))
+    print(report(a.run_dirs, a.threshold, a.drop))
     return 0
 
 

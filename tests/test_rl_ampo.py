@@ -150,6 +150,15 @@ def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
     assert k == 1  # the last 10% of 10 updates
     assert curve["final_return"] == pytest.approx(np.mean(np.nanmean(ret[:, -k:], axis=1)))
     assert (out / "figure1_CartPole-v1.png").stat().st_size > 0 and (out / "DONE").is_file()
+    for k in ("f_taken_abs", "entropy", "logged_return", "actor_loss"):  # the decline's diagnostics
+        assert np.asarray(curve[k]).shape == (2, 10)
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ampo_decline", ROOT / "benchmarks/ampo_decline.py")
+    decline = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(decline)
+    read = decline.report([out], threshold=None, drop=100.0)  # the decline's reading of this folder
+    assert "| negentropy | 2 | " in read and (out / "decline_CartPole-v1.png").stat().st_size > 0
     assert main(args) == 0  # finished: returns at once
     assert main([*args, "ampo.seeds=3"]) == 2  # another recipe into the same folder is refused
     assert "seeds" in capsys.readouterr().err

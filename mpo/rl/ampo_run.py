@@ -31,7 +31,7 @@ from mpo.statistics import mean_se
 from .recipe import RLRecipe, resolved
 
 
-DIAGNOSTICS = ("f_taken_abs", "entropy", "logged_return", "taken_probability", "value_loss")
+DIAGNOSTICS = ("f_taken_abs", "entropy", "logged_return", "taken_probability", "actor_loss", "value_loss")
 
 
 def config_of(recipe: RLRecipe, env: str, row):

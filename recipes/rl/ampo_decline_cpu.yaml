@@ -17,3 +17,4 @@ ampo:
     - {name: negentropy-eta-growth, mirror_map: negentropy, eta_growth: 1.0075, settings: {target: eq14}}
     - {name: l2, mirror_map: l2, settings: {target: eq14}}
     - {name: l2-grad_h, mirror_map: l2, settings: {target: grad_h}}
+    - {name: negentropy-grad_h-raw-advantages, mirror_map: negentropy, settings: {target: grad_h, normalize_advantages: false}}
