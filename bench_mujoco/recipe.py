@@ -10,6 +10,10 @@ Stage plans: an objective entry may give ``stages`` explicitly; otherwise a two-
 (``Objective.two_step``: DPO, IPO, SimPO, R-DPO, KTO, f-DPO) gets ``training.sft_epochs`` of SFT and
 then ``training.epochs - training.sft_epochs`` of itself (the thesis: 10 + 2), and every other
 objective ``training.epochs`` of itself (12). The resolved recipe a run writes spells the plan out.
+
+The plan: validation turns the recipe into its cells once (``BenchRecipe.cells()``: every (setting,
+row) with its stages of objective, epochs and learning rate, each objective built once); the checks,
+the resolved recipe and the runner all read those cells.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import dataclasses
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, Mapping
+from typing import Any, Literal, Mapping, NamedTuple
 
 import mpo
 from mpo import recipe as core
@@ -126,6 +130,22 @@ class EvaluationSpec(EpisodesSpec):
     reference_agents: bool = True  # also evaluate the two dataset agents (table rows)
 
 
+class PlannedStage(NamedTuple):
+    objective: "mpo.Objective"
+    epochs: int
+    learning_rate: float
+
+
+class Cell(NamedTuple):
+    """One table cell of the plan: a setting, a row (its index and spec) and the row's stages there."""
+
+    setting: SettingSpec
+    row: int
+    spec: RowSpec
+    stages: tuple[PlannedStage, ...]
+    objective: "mpo.Objective"  # the row's own, with this setting's parameters (its "self" stages')
+
+
 @dataclass(kw_only=True)
 class BenchRecipe:
     kind: Literal["mujoco"]
@@ -143,13 +163,24 @@ class BenchRecipe:
     nthread: int | None = None  # simulation threads (default: all cores)
     seed: int = 0
 
-    # -- resolved views (not recipe keys) ---------------------------------------------------------------
-    def objective(self, i: int, setting: str) -> "mpo.Objective":
-        return _objective(self.objectives[i], setting, "<recipe>", f"objectives.{i}")
+    # -- the plan (not recipe keys) ----------------------------------------------------------------------
+    def cells(self, source: str = "<recipe>") -> tuple[Cell, ...]:
+        """Every (setting, row) with its stages, settings outer: built on the first call (validation's)
+        and kept on the recipe, so every reader sees the same objects."""
+        if "_cells" not in self.__dict__:
+            self.__dict__["_cells"] = build_plan(self, source)
+        return self.__dict__["_cells"]
 
-    def plan(self, i: int, setting: str) -> list[tuple["mpo.Objective", int, float]]:
-        """[(objective, epochs, learning rate), ...] of entry ``i`` in ``setting``."""
-        return _plan(self, i, setting, "<recipe>")
+    def cell(self, i: int, setting: str) -> Cell:
+        return next(c for c in self.cells() if c.row == i and c.setting.name == setting)
+
+    def plan(self, i: int, setting: str) -> list[PlannedStage]:
+        """[(objective, epochs, learning rate), ...] of row ``i`` in ``setting``."""
+        return list(self.cell(i, setting).stages)
+
+    def objective(self, i: int, setting: str) -> "mpo.Objective":
+        """Row ``i``'s own objective with ``setting``'s parameters."""
+        return self.cell(i, setting).objective
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -169,10 +200,15 @@ def _objective(spec: RowSpec, setting: str, source: str, where: str) -> "mpo.Obj
     return core.objective_from_spec(spec, source, where, params, pwhere)
 
 
-def _plan(r: BenchRecipe, i: int, setting: str, source: str) -> list:
-    spec = r.objectives[i]
-    own = _objective(spec, setting, source, f"objectives.{i}")
-    return plan_stages(own, spec.stages, r.training, source, f"objectives.{i}")
+def build_plan(r: BenchRecipe, source: str) -> tuple[Cell, ...]:
+    """The recipe's cells, each row's objective built once per setting (``BenchRecipe.cells``)."""
+    cells = []
+    for s in r.settings:
+        for i, spec in enumerate(r.objectives):
+            own = _objective(spec, s.name, source, f"objectives.{i}")
+            stages = plan_stages(own, spec.stages, r.training, source, f"objectives.{i}")
+            cells.append(Cell(s, i, spec, tuple(PlannedStage(*st) for st in stages), own))
+    return tuple(cells)
 
 
 def plan_stages(own: "mpo.Objective", stages: list[RowStageSpec] | None, training: InnerRunSpec, source: str,
@@ -236,24 +272,27 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> BenchRecipe:
             if s not in setting_names:
                 raise fail(source, f"objectives.{i}.setting_params.{s}",
                             f"no such setting; settings are {', '.join(setting_names)}.{nearest(s, setting_names)}")
-        for s in setting_names:
-            for j, (obj, _, _) in enumerate(_plan(r, i, s, source)):
-                if obj.needs_reference and j == 0 and r.training.init == "random":
-                    raise fail(source, f"objectives.{i}",
-                                f"{obj.name!r} needs a reference policy, but agents start from random "
-                                "initialisation: give it an SFT stage first (its reference is then the SFT policy)")
+    for cell in r.cells(source):
+        if cell.stages[0].objective.needs_reference and r.training.init == "random":
+            raise fail(source, f"objectives.{cell.row}",
+                        f"{cell.stages[0].objective.name!r} needs a reference policy, but agents start from random "
+                        "initialisation: give it an SFT stage first (its reference is then the SFT policy)")
     return r
 
 
 def resolved(r: BenchRecipe, source: str | None = None) -> BenchRecipe:
-    """A copy with the defaults a run fills in: name, output_dir, explicit stage plans."""
+    """A copy with the defaults a run fills in: name, output_dir, explicit stage plans (read from the
+    plan, which the copy keeps: spelling the stages out changes no cell)."""
     name = core.default_name(r.name, source, "bench")
+    cells = r.cells(source or "<recipe>")
     objs = []
     for i, spec in enumerate(r.objectives):
         if spec.stages is None:
-            first = _plan(r, i, r.settings[0].name, source or "<recipe>")
-            plan = [RowStageSpec("self" if j == len(first) - 1 else obj.name, ep, lr)
-                    for j, (obj, ep, lr) in enumerate(first)]
+            first = next(c.stages for c in cells if c.row == i)  # the first setting's
+            plan = [RowStageSpec("self" if j == len(first) - 1 else st.objective.name, st.epochs, st.learning_rate)
+                    for j, st in enumerate(first)]
             spec = dataclasses.replace(spec, stages=plan)
         objs.append(spec)
-    return dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/bench/{name}", objectives=objs)
+    out = dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/bench/{name}", objectives=objs)
+    out.__dict__["_cells"] = tuple(c._replace(spec=objs[c.row]) for c in cells)
+    return out

@@ -129,16 +129,14 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
         timing["eval_s"] += time.time() - t0
 
     # 3. Every cell: train the agents together, evaluate them, write the cell's files.
-    cells = [(s, i, spec) for s in settings for i, spec in enumerate(r.objectives)]
-    plans = {(s.name, i): r.plan(i, s.name) for s, i, _ in cells}  # each cell's stages, built once
+    cells = r.cells(source or "<recipe>")  # the plan validation built: each cell's stages, objectives built once
     # one compiled program for every pair objective of the run (a lax.switch picks the cell's own)
-    program = offline.one_program(obj for plan in plans.values() for obj, _, _ in plan)
-    shared = SharedStages({SharedStages.key(name, plan[0]) for (name, _), plan in plans.items() if len(plan) > 1}
-                          - {None})
+    program = offline.one_program(st.objective for c in cells for st in c.stages)
+    shared = SharedStages({SharedStages.key(c.setting.name, c.stages[0]) for c in cells if len(c.stages) > 1} - {None})
     bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
     results = []
     trained_agents = 0
-    for s, i, spec in cells:
+    for s, i, spec, plan, _ in cells:
         cdir = run_dir / "cells" / s.name / objective_folder(spec.label)
         bar.set_postfix_str(f"{s.name} / {spec.label}")
         if is_done(cdir):
@@ -154,7 +152,7 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
             norm = offline.dataset_normalizer(pool["obs"], pool["length"])
             init = offline.initial_params(config, r.training.agents, "random", r.seed, normalizer=norm)
         stages = [offline.Stage(obj, ep, f"{j}-{obj.name}", lr, program_objectives=program)
-                  for j, (obj, ep, lr) in enumerate(plans[(s.name, i)])]
+                  for j, (obj, ep, lr) in enumerate(plan)]
         optimizer = offline.OptimizerSettings(r.training.minibatch_size, r.training.learning_rate, r.training.max_grad_norm)
         ebar = tqdm(total=sum(st.epochs for st in stages), unit="epoch", leave=False, position=1,
                     desc=f"  {r.training.agents} agents")

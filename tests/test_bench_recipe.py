@@ -194,6 +194,25 @@ def test_setting_params_override_in_that_setting_only(base):
 # -- resolved recipes -----------------------------------------------------------------------------------------------
 
 
+def test_the_plan_is_built_once_and_read_by_every_reader(base, monkeypatch):
+    """Validation builds each cell's objective once; resolved() and the runner read those objects."""
+    from bench_mujoco import recipe as bench_recipe
+    from mpo import recipe as core
+
+    built = []
+    real = core.objective_from_spec
+    monkeypatch.setattr(core, "objective_from_spec", lambda *a, **k: built.append(a) or real(*a, **k))
+    r = _build(copy.deepcopy(base))
+    assert len(r.settings) > 1
+    n_cells = len(r.settings) * len(r.objectives)
+    assert len(built) == n_cells and len(r.cells()) == n_cells
+    rr = bench_recipe.resolved(r, "recipes/mujoco/x.yaml")
+    assert [c.stages for c in rr.cells()] == [c.stages for c in r.cells()]
+    assert all(a.objective is b.objective for a, b in zip(rr.cells(), r.cells()))
+    assert rr.plan(1, "noisy")[-1].objective is r.objective(1, "noisy")
+    assert len(built) == n_cells  # nothing rebuilt
+
+
 def test_resolved_spells_out_plans_and_defaults(base):
     from bench_mujoco.recipe import RowStageSpec as StageSpec, resolved
 
