@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any, Literal, Mapping
+from typing import Any, Literal, Mapping, NamedTuple
 
 import mpo
 from mpo.errors import ConfigError, check_positive, nearest
@@ -166,6 +166,11 @@ class StageSpec:
             raise ConfigError(f"epochs: expected a number > 0 (or max_steps > 0), got {self.epochs}")
 
 
+class PlannedStage(NamedTuple):
+    objective: "mpo.Objective"
+    training: TrainingSpec
+
+
 @dataclass(kw_only=True)
 class LLMRecipe:
     kind: Literal["llm"]
@@ -181,14 +186,22 @@ class LLMRecipe:
     output_dir: str | None = None
     seed: int = 42
 
-    # -- resolved views (not recipe keys) -----------------------------------------------------------
+    # -- the plan (not recipe keys) ----------------------------------------------------------------
+    def plan(self, source: str = "<recipe>") -> tuple["PlannedStage", ...]:
+        """Every stage's objective and training arguments, built on the first call (validation's) and
+        kept on the recipe, so the checks, the runner and the benches read the same objects."""
+        if "_plan" not in self.__dict__:
+            self.__dict__["_plan"] = tuple(PlannedStage(_stage_objective(self, i, source), _stage_training(self, i, source))
+                                           for i in range(len(self.stages)))
+        return self.__dict__["_plan"]
+
     def stage_objective(self, i: int) -> "mpo.Objective":
         """The ``mpo`` objective stage ``i`` trains with."""
-        return _stage_objective(self, i, "<recipe>")
+        return self.plan()[i].objective
 
     def stage_training(self, i: int) -> TrainingSpec:
         """The training arguments of stage ``i``: ``training`` with the stage's ``training`` on top."""
-        return _stage_training(self, i, "<recipe>")
+        return self.plan()[i].training
 
     def stage_dir_name(self, i: int) -> str:
         return f"{i}-{self.stages[i].name}"
@@ -298,9 +311,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMRecipe:
     _absolutise_paths(r, source)
 
     sft_before = r.model.is_sft_checkpoint
-    for i, st in enumerate(r.stages):
-        obj = _stage_objective(r, i, source)
-        _stage_training(r, i, source)
+    for i, (st, (obj, _)) in enumerate(zip(r.stages, r.plan(source))):
         where = f"stages.{i}.objective" if st.objective is not None else "objective"
         if st.kind == "sft" and obj.needs_reference:
             raise fail(source, where, f"an 'sft' stage trains without a reference, but objective {obj.name!r} "
@@ -326,4 +337,7 @@ def resolved(r: LLMRecipe, source: str | None = None) -> LLMRecipe:
     path_name(name, "name", "it names the run (and its default output_dir runs/llm/<name>); set name: to a "
                             "plain name, or output_dir: to the folder you want")
     out = r.output_dir or f"runs/llm/{name}"
-    return dataclasses.replace(r, name=name, output_dir=out)
+    plan = r.plan(source or "<recipe>")
+    r = dataclasses.replace(r, name=name, output_dir=out)
+    r.__dict__["_plan"] = plan  # name and output_dir change no stage
+    return r

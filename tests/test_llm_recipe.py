@@ -118,6 +118,21 @@ def test_good_recipe_validates():
     assert r.stage_objective(1).describe().startswith("dpo(beta=0.1")
 
 
+def test_the_stage_plan_is_built_once_and_kept_by_resolved(monkeypatch):
+    """Validation builds each stage's objective and training arguments once; resolved() and the
+    runner's stage_objective / stage_training read the same objects."""
+    import llm.recipe as llm_recipe
+
+    built = []
+    real = llm_recipe._stage_objective
+    monkeypatch.setattr(llm_recipe, "_stage_objective", lambda *a: built.append(a[1]) or real(*a))
+    r = recipe_from_dict(GOOD, "r.yaml")
+    assert built == [0, 1]
+    rr = llm_recipe.resolved(r, "recipes/llm/my_run.yaml")
+    assert rr.name == "my_run" and rr.stage_objective(1) is r.stage_objective(1)
+    assert rr.stage_training(0) is r.stage_training(0) and built == [0, 1]
+
+
 @pytest.mark.parametrize("path,value,message", [
     ("training.logging_step", 5, "r.yaml: training.logging_step: unknown key. Did you mean 'logging_steps'?"),
     ("stages.0.epoch", 2, "r.yaml: stages.0.epoch: unknown key. Did you mean 'epochs'?"),
