@@ -138,8 +138,14 @@ class DiscoverRecipe:
         return build_space(self.search, source, self.search.logp_norm or [0.0, 1.0])
 
     def plan(self, space, source: str = "<recipe>") -> list:
-        """[(objective, epochs, learning rate), ...]; the candidate's stages carry the space's base objective."""
-        return plan_stages(space.base, self.search.stages, self.training, source, "search")
+        """[(objective, epochs, learning rate), ...]; the candidate's stages carry ``space``'s base objective.
+        The stages are planned once (validation's call) and kept on the recipe: a run's space differs
+        from validation's only in its norms, which change no stage, so each call swaps the candidate in."""
+        if "_stages" not in self.__dict__:
+            self.__dict__["_stages"] = (space.base, plan_stages(space.base, self.search.stages, self.training, source,
+                                                                "search"))
+        planned_base, stages = self.__dict__["_stages"]
+        return [(space.base if obj is planned_base else obj, ep, lr) for obj, ep, lr in stages]
 
 
 EPISODE_KEYS = tuple(f.name for f in dataclasses.fields(EpisodesSpec))  # what the comparison's evaluation shares
@@ -333,4 +339,6 @@ def resolved(r: DiscoverRecipe, source: str | None = None) -> DiscoverRecipe:
     plan = r.plan(space, source or "<recipe>")
     stages = [RowStageSpec("self" if obj is space.base else obj.name, ep, lr) for obj, ep, lr in plan]
     search = dataclasses.replace(r.search, stages=stages)
-    return dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/discover/{name}", search=search)
+    out = dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/discover/{name}", search=search)
+    out.__dict__["_stages"] = r.__dict__["_stages"]  # spelled out, the stages are the same
+    return out
