@@ -42,6 +42,7 @@ class SearchSpec:
     params: dict[str, Any] = field(default_factory=dict)  # init's hyper-parameters (beta, lam, alpha)
     logp_norm: list[float] | None = None  # (shift, scale) of psi's and phi^-1's hidden units; null: from the data
     margin_norm: list[float] | None = None  # (shift, scale) of g's hidden units; null: from the data
+    hidden_input: Literal["affine", "squashed"] = "affine"  # what the hidden units see (mpo.learned)
     # both
     stages: list[RowStageSpec] | None = None  # the candidate's stage plan ("self" = the candidate); default as the bench
 
@@ -153,7 +154,7 @@ EPISODE_KEYS = tuple(f.name for f in dataclasses.fields(EpisodesSpec))  # what t
 # What each space reads of ``search`` (``stages`` is both's); a key of the other space that is set would
 # be silently ignored, so validation refuses it (a user who switches spaces in an override meant something).
 SPACE_KEYS = {"coefficients": ("objective", "coefficients"),
-              "learned": ("init", "learn", "hidden", "params", "logp_norm", "margin_norm")}
+              "learned": ("init", "learn", "hidden", "params", "logp_norm", "margin_norm", "hidden_input")}
 
 
 def check_space_keys(s: SearchSpec, source: str) -> None:
@@ -192,7 +193,8 @@ def build_space(s: SearchSpec, source: str, logp_norm, margin_norm=None):
             base = core.objective_from_spec(s.objective, source, "search.objective")
             return SearchSpace.coefficients(base, s.coefficients)
         return SearchSpace.learned(s.init, s.learn, s.hidden, logp_norm=tuple(logp_norm),
-                                   margin_norm=tuple(margin_norm or s.margin_norm or (0.0, 1.0)), **s.params)
+                                   margin_norm=tuple(margin_norm or s.margin_norm or (0.0, 1.0)),
+                                   hidden_input=s.hidden_input, **s.params)
     except ConfigError as e:
         if str(e).startswith(source):
             raise

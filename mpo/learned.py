@@ -21,6 +21,15 @@ x = (l - shift) / scale (the normalisation an objective was discovered with is s
 so it transfers unchanged); the skip terms see l itself, so they stay the exact formulas. g takes
 the margin directly, normalised the same way.
 
+What the hidden units see (``hidden_input``). ``"affine"``: x = (l - shift) / scale, and the hidden
+sum is added as it is, so a unit's slope in l is w_out * act' * w_in / scale; where the inputs'
+scale is thousands of nats (trajectories) every hidden slope is about 1e-4 of the skips' 1, and a
+search moves only the skips (docs/discovery.md). ``"squashed"``: x = sigmoid((l - shift) / scale),
+in (0, 1) like the probabilities the thesis's activations were chosen for (roots, log and logit of
+a clip are made for [0, 1]; the polynomials and e^x stay bounded there), and the hidden sum is
+multiplied by ``scale``, so it is in the input's units and a unit's slope is w_out * act' * w_in *
+sigmoid' whatever the scale. Files written before the key existed read as ``"affine"``.
+
 Non-negativity is max(raw, 0) on the stored raw parameters: exact zeros (so ``init`` reproduces a
 named objective exactly) and antithetic ES perturbations of a zero weight still differ. The
 activations use floors (EPS) and caps so values and gradients stay finite in float32: the
@@ -47,6 +56,7 @@ EXP_CAP = 20.0
 SKIPS = {"g": ("logsigmoid",), "logp": ("log", "logit")}
 # Which named function each skip reproduces, for ``init``.
 INIT_SKIP = {"logsigmoid": "logsigmoid", "identity": None, "log": "log", "logit": "logit"}
+HIDDEN_INPUTS = ("affine", "squashed")
 
 
 def _activation(xp, name, z):
@@ -91,12 +101,16 @@ class LearnedFunction:
     shift: float = 0.0
     scale: float = 1.0
     init: str = field(default="", compare=False)
+    hidden_input: str = "affine"  # what the hidden units see: "affine" or "squashed" (module doc)
 
     def __post_init__(self):
         if self.role not in SKIPS:
             raise ConfigError(f"learned function role must be 'g' or 'logp', got {self.role!r}")
         if not self.scale > 0:
             raise ConfigError(f"learned function input scale must be > 0, got {self.scale!r}")
+        if self.hidden_input not in HIDDEN_INPUTS:
+            raise ConfigError(f"learned function hidden_input must be one of {', '.join(HIDDEN_INPUTS)}, "
+                              f"got {self.hidden_input!r}.{nearest(str(self.hidden_input), HIDDEN_INPUTS)}")
         hidden = int(np.shape(self.w_in)[0])
         if hidden % len(ACTIVATIONS):
             raise ConfigError(f"hidden units must be a multiple of {len(ACTIVATIONS)}, got {hidden}")
@@ -119,10 +133,15 @@ class LearnedFunction:
         p = {k: as_float(xp, getattr(self, k), x) for k in ("w_in", "b_in", "w_out", "bias", "skip")}
         w_in, w_out, skip = xp.maximum(p["w_in"], 0.0), xp.maximum(p["w_out"], 0.0), xp.maximum(p["skip"], 0.0)
         xn = (x - self.shift) / self.scale
+        if self.hidden_input == "squashed":
+            xn = xp.exp(logsigmoid(xp, xn))
         z = xp.clip(xn[..., None] * w_in + p["b_in"], -Z_MAX, Z_MAX)  # (..., hidden)
         per = self.hidden // len(ACTIVATIONS)
         acts = [_activation(xp, name, z[..., i * per : (i + 1) * per]) for i, name in enumerate(ACTIVATIONS)]
-        out = xp.sum(xp.concat(acts, axis=-1) * w_out, axis=-1) + p["bias"]
+        out = xp.sum(xp.concat(acts, axis=-1) * w_out, axis=-1)
+        if self.hidden_input == "squashed":
+            out = out * self.scale
+        out = out + p["bias"]
         if self.role == "g":
             return out + skip[0] * logsigmoid(xp, x)
         return out + skip[0] * x + skip[1] * logit_from_logp(xp, x, squash)
@@ -153,7 +172,7 @@ class LearnedFunction:
             "learned": {
                 "role": self.role, "activations": list(ACTIVATIONS), "skips": list(SKIPS[self.role]),
                 "input": {"shift": float(self.shift), "scale": float(self.scale)},
-                "init": self.init, **d,
+                "hidden_input": self.hidden_input, "init": self.init, **d,
             }
         }
 
@@ -167,18 +186,19 @@ class LearnedFunction:
                 )
             return cls(
                 role=body["role"], shift=float(body["input"]["shift"]), scale=float(body["input"]["scale"]),
-                init=body.get("init", ""),
+                init=body.get("init", ""), hidden_input=body.get("hidden_input", "affine"),
                 **{k: np.asarray(body[k], dtype=np.float64) for k in ("w_in", "b_in", "w_out", "bias", "skip")},
             )
         except KeyError as e:
             raise FileFormatError(f"learned function is missing key {e.args[0]!r}") from None
 
     def describe(self) -> str:
-        return f"learned[{self.role}, {self.hidden} units, init={self.init or '-'}]"
+        squashed = ", squashed inputs" if self.hidden_input == "squashed" else ""
+        return f"learned[{self.role}, {self.hidden} units{squashed}, init={self.init or '-'}]"
 
 
 def init_function(role: str, at: str, hidden: int = 126, seed: int = 0, shift: float = 0.0, scale: float = 1.0,
-                  coef: float = 1.0) -> LearnedFunction:
+                  coef: float = 1.0, hidden_input: str = "affine") -> LearnedFunction:
     """A learned function equal to the named function ``at`` (times ``coef``) at initialisation.
 
     ``at``: for g "logsigmoid" or "identity"; for psi/phi^-1 "log" or "logit". The hidden layer's
@@ -194,8 +214,12 @@ def init_function(role: str, at: str, hidden: int = 126, seed: int = 0, shift: f
     skip = np.zeros(len(SKIPS[role]))
     bias = np.zeros(())
     if at == "identity":  # the hidden "x" units carry the identity exactly: w_out * (w_in * x + b)
+        if hidden_input == "squashed":
+            raise ConfigError("a learned g with squashed hidden inputs cannot start at the identity (its hidden "
+                              "units are bounded); start it at logsigmoid, or use hidden_input 'affine'")
         w_in[0], b_in[0], w_out[0] = 1.0, 0.0, coef * scale
         bias = np.asarray(coef * shift)
     else:
         skip[SKIPS[role].index(at)] = coef
-    return LearnedFunction(role, w_in, b_in, w_out, bias, skip, float(shift), float(scale), init=at)
+    return LearnedFunction(role, w_in, b_in, w_out, bias, skip, float(shift), float(scale), init=at,
+                           hidden_input=hidden_input)

@@ -34,11 +34,14 @@ STARTS = {
 
 
 def learned_objective(init: str, learn=None, hidden: int = 126, seed: int = 0,
-                      logp_norm=(0.0, 1.0), margin_norm=(0.0, 1.0), **hyperparameters) -> Objective:
+                      logp_norm=(0.0, 1.0), margin_norm=(0.0, 1.0), hidden_input: str = "affine",
+                      **hyperparameters) -> Objective:
     """An objective of the MPO class of ``init`` whose parts ``learn`` (default: all) are learned.
 
     ``logp_norm`` = (shift, scale): the hidden units of psi and phi^-1 see (l - shift) / scale;
-    ``margin_norm`` likewise for g. Other keyword arguments are the class's hyper-parameters.
+    ``margin_norm`` likewise for g. ``hidden_input``: "affine" (the units see the normalised input) or
+    "squashed" (its sigmoid, the units' sum in the input's units; ``mpo.learned``).
+    Other keyword arguments are the class's hyper-parameters.
     """
     if init not in STARTS:
         raise ConfigError(f"learned objectives start at {', '.join(STARTS)}, not {init!r}.{nearest(init, STARTS)}")
@@ -66,7 +69,7 @@ def learned_objective(init: str, learn=None, hidden: int = 126, seed: int = 0,
         if part in learn:
             role = "g" if part == "g" else "logp"
             shift, scale = margin_norm if role == "g" else logp_norm
-            params[part] = init_function(role, named, hidden, seed + i, float(shift), float(scale), coef)
+            params[part] = init_function(role, named, hidden, seed + i, float(shift), float(scale), coef, hidden_input)
         elif coef != 1.0:
             raise ConfigError(f"starting {init!r} with {coef_key}={coef} needs {part!r} learned (its coefficient lives there)")
         else:

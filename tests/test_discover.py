@@ -314,7 +314,8 @@ def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch, cap
     assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
 
 
-LEARNED_TOY = ("search={space: learned, init: orpo, hidden: 9, params: {lam: 0.1}}", "strategy.sigma=0.1",
+LEARNED_TOY = ("search={space: learned, init: orpo, hidden: 9, hidden_input: squashed, params: {lam: 0.1}}",
+               "strategy.sigma=0.03",
                "fitness.agents=2", "fitness.common_seeds=true", "comparison=null")
 
 
@@ -332,6 +333,7 @@ def test_learned_toy_search_with_common_seeds_resumes_where_it_stopped(tmp_path,
     g_scale = found["g"]["learned"]["input"]["scale"]
     assert found["g"]["learned"]["input"]["shift"] == 0.0 and g_scale > 10  # margins of 40-step trajectories
     assert found["psi"]["learned"]["input"]["scale"] > 10
+    assert {found[p]["learned"]["hidden_input"] for p in ("g", "psi", "phi_inv")} == {"squashed"}
     members = [json.loads((whole / "search" / "members" / f"gen_{g:04d}.json").read_text()) for g in (0, 1)]
     assert members[0]["agents_per_member"] == 2 and len(members[0]["fitness"]) == 4
     assert members[0]["eval_seed"] == members[1]["eval_seed"]  # the same starts in every generation

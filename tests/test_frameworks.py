@@ -11,6 +11,8 @@ torch = pytest.importorskip("torch")
 OBJECTIVES = {name: mpo.objective(name, **SAMPLE_HP[name]) for name in mpo.list_objectives()}
 OBJECTIVES["learned_dpo"] = mpo.learned_objective("dpo", beta=0.3, logp_norm=(-20.0, 10.0))
 OBJECTIVES["learned_orpo"] = mpo.learned_objective("orpo", lam=0.5)
+OBJECTIVES["learned_orpo_squashed"] = mpo.learned_objective("orpo", lam=0.5, logp_norm=(-8.0, 4.0), margin_norm=(0.0, 5.0),
+                                                            hidden_input="squashed")
 
 
 def _perturbed(obj, seed=0):

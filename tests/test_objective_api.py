@@ -122,6 +122,7 @@ def test_missing_inputs_are_named():
 def _all_for_files():
     objs = {n: mpo.objective(n, **SAMPLE_HP[n]) for n in mpo.list_objectives()}
     objs["learned_orpo"] = mpo.learned_objective("orpo", lam=0.3, logp_norm=(-12.0, 4.0))
+    objs["learned_orpo_squashed"] = mpo.learned_objective("orpo", lam=0.3, logp_norm=(-12.0, 4.0), hidden_input="squashed")
     objs["mpo_2s_eps"] = mpo.objective("mpo_2s", phi_inv={"name": "eps_negentropy", "eps": 0.05}, squash_density=True)
     return objs
 
@@ -172,13 +173,48 @@ def test_learned_parameters_flat_and_named():
 def test_learned_functions_are_monotone_for_any_parameters():
     rng = np.random.default_rng(5)
     x = np.linspace(-60.0, 5.0, 4001)
-    for role in ("g", "logp"):
-        f = mpo.learned.init_function(role, "logsigmoid" if role == "g" else "logit", seed=1, shift=-10.0, scale=5.0)
+    for role, hidden_input in [(r, h) for r in ("g", "logp") for h in ("affine", "squashed")]:
+        f = mpo.learned.init_function(role, "logsigmoid" if role == "g" else "logit", seed=1, shift=-10.0, scale=5.0,
+                                      hidden_input=hidden_input)
         for _ in range(5):
             g = f.with_flat(rng.normal(size=f.size) * 2.0)
             y = g(np, x)
             assert np.all(np.isfinite(y))
             assert np.all(np.diff(y) >= -1e-9 * np.maximum(1.0, np.abs(y[1:]))), role
+
+
+def test_squashed_hidden_units_keep_their_slope_at_any_input_scale():
+    """With hidden_input "squashed" the hidden sum is in the input's units: the same parameters on inputs
+    s times larger give s times the function (skips and bias zeroed), so a perturbation moves the
+    objective as much at trajectory scale (thousands of nats) as at scale 1. With "affine" the hidden
+    part stays the same size while the inputs grow, so its slope falls as 1/s: at s = 1e4 a search of the
+    hidden weights cannot move the objective (docs/discovery.md)."""
+    rng = np.random.default_rng(3)
+    u = np.linspace(-4.0, 3.0, 701)
+    theta = rng.normal(size=mpo.learned.init_function("logp", "log", hidden=18).size)
+    theta[-3:] = 0.0  # bias and both skips
+    hidden = {}
+    for kind in ("affine", "squashed"):
+        for s in (1.0, 100.0, 1e4):
+            f = mpo.learned.init_function("logp", "log", hidden=18, shift=0.0, scale=s, hidden_input=kind).with_flat(theta)
+            hidden[kind, s] = f(np, s * u)
+    for s in (100.0, 1e4):
+        np.testing.assert_allclose(hidden["squashed", s], s * hidden["squashed", 1.0], rtol=1e-9, atol=1e-9 * s)
+        np.testing.assert_allclose(hidden["affine", s], hidden["affine", 1.0], rtol=1e-9, atol=1e-9)
+    assert np.ptp(hidden["squashed", 1.0]) > 0.1  # the hidden part is not trivially zero
+
+
+def test_learned_function_files_before_hidden_input_read_as_affine(tmp_path):
+    obj = mpo.learned_objective("orpo", lam=0.2, hidden=9, logp_norm=(-5.0, 2.0))
+    doc = json.loads(json.dumps(obj.to_dict()))
+    for part in ("g", "psi", "phi_inv"):
+        assert doc["params"][part]["learned"].pop("hidden_input") == "affine"
+    assert mpo.objective_from_dict(doc).to_dict() == obj.to_dict()
+    doc["params"]["g"]["learned"]["hidden_input"] = "squash"
+    with pytest.raises(mpo.ConfigError, match="hidden_input must be one of affine, squashed.*Did you mean 'squashed'"):
+        mpo.objective_from_dict(doc)
+    with pytest.raises(mpo.ConfigError, match="cannot start at the identity"):
+        mpo.learned.init_function("g", "identity", hidden=9, hidden_input="squashed")
 
 
 def test_objective_describe_and_replace():

@@ -90,6 +90,9 @@ def test_learned_objectives_start_at_named_ones():
         (mpo.learned_objective("cpo", beta=0.4, alpha=0.7), mpo.objective("cpo", beta=0.4, alpha=0.7)),
         (mpo.learned_objective("ta_mpo", beta=0.3, gamma=0.2), mpo.objective("ta_mpo", beta=0.3, gamma=0.2)),
         (mpo.learned_objective("dpo", beta=0.3, logp_norm=(-20.0, 7.0), margin_norm=(0.5, 3.0)), mpo.objective("dpo", beta=0.3)),
+        (mpo.learned_objective("orpo", lam=0.6, logp_norm=(-20.0, 7.0), margin_norm=(0.0, 3.0), hidden_input="squashed"),
+         mpo.objective("orpo", lam=0.6)),
+        (mpo.learned_objective("dpo", beta=0.3, logp_norm=(-20.0, 7.0), hidden_input="squashed"), mpo.objective("dpo", beta=0.3)),
     ]
     for learned, named in pairs:
         np.testing.assert_allclose(learned(batch), named(batch), rtol=1e-6, atol=1e-6)

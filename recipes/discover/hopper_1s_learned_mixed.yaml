@@ -14,6 +14,7 @@ search:
   init: orpo
   learn: [g, psi, phi_inv]
   hidden: 126
+  hidden_input: squashed  # at trajectory scale 'affine' leaves every hidden slope ~1e-4 of the skips' (mpo/learned.py)
   params: {lam: 0.1}
 strategy: {name: open_es, population: 256, sigma: 0.03, sigma_decay: 0.999, learning_rate: 0.02}
 generations: 128

@@ -2,8 +2,9 @@
 # mixed (Table 1 discovers on mixed with 2S-MPO too: tla_2s_learned_mixed.yaml).
 # The same code path as the paper-scale searches, scaled down (docs/discovery.md, "The learned space on
 # a CPU", sets each quantity beside Table 7's): 36 hidden units instead of 126, 16 members instead of
-# 256, 20 generations instead of 256, sigma 0.1 instead of 0.03, 256 rows instead of 1280; 100
-# episodes per member as in Table 7, with common random numbers for the whole search. About 35 minutes
+# 256, 20 generations instead of 256, 256 rows instead of 1280; Table 7's sigma 0.03 and 100
+# episodes per member, with common random numbers for the whole search. The hidden units see squashed
+# inputs and add in the input's units (hidden_input: squashed; mpo/learned.py says why). About 35 minutes
 # alone on a 2-core CPU for the search, then the comparison.
 #     mpo discover recipes/discover/tla_1s_learned_mixed_cpu.yaml
 base: _base/tla_cpu_search.yaml
@@ -15,7 +16,8 @@ search:
   init: orpo
   learn: [g, psi, phi_inv]
   hidden: 36
+  hidden_input: squashed  # at trajectory scale 'affine' leaves every hidden slope ~1e-4 of the skips'
   params: {lam: 0.1, squash_density: true}  # ORPO as the bench's row: densities above 1 stay in the odds
-strategy: {name: open_es, population: 16, sigma: 0.1, sigma_decay: 0.99, learning_rate: 0.02}
+strategy: {name: open_es, population: 16, sigma: 0.03, sigma_decay: 0.99, learning_rate: 0.02}
 generations: 20
 output_dir: runs/discover/tla-1s-learned-mixed-cpu

@@ -11,5 +11,6 @@ search:
   init: orpo
   learn: [psi, phi_inv]
   hidden: 126
+  hidden_input: squashed  # at trajectory scale 'affine' leaves every hidden slope ~1e-4 of the skips' (mpo/learned.py)
   params: {lam: 0.1}
 output_dir: runs/discover/tla-1s-logsigmoid-noisy01
