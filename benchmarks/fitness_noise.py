@@ -59,23 +59,14 @@ def pair_snr(d: np.ndarray) -> dict:
     return {"noise_var": noise, "signal_var": signal, "snr": signal / noise if noise > 0 else float("inf")}
 
 
-def gradient_field_change(space, x0, sigma, logps, eps) -> list[float]:
-    """Per direction: the relative change of d loss / d (lw, ll) over the training pairs (float64)."""
-    import jax
-    import jax.numpy as jnp
+def gradient_field_change(space, x0, sigma, logps, lengths, eps) -> list[float]:
+    """Per direction: the relative change of d loss / d (lw, ll) over the training pairs (the field
+    ``closest.json`` compares, ``bench_mujoco.found.gradient_field``)."""
+    from bench_mujoco.found import gradient_field
 
-    import mpo
-
-    lw, ll = jnp.asarray(logps[:, 0], jnp.float64), jnp.asarray(logps[:, 1], jnp.float64)
-
-    def grad(theta):
-        obj = space.objective(np.asarray(theta, np.float64))
-        g = jax.grad(lambda a, b: jnp.sum(obj(mpo.PairBatch(logp_chosen=a, logp_rejected=b))), argnums=(0, 1))(lw, ll)
-        return np.concatenate([np.asarray(x) for x in g])
-
-    with jax.enable_x64(True):
-        g0 = grad(x0)
-        return [float(np.linalg.norm(grad(x0 + sigma * e) - g0) / np.linalg.norm(g0)) for e in eps]
+    g0 = gradient_field(space.objective(x0), logps, lengths)
+    return [float(np.linalg.norm(gradient_field(space.objective(x0 + sigma * e), logps, lengths) - g0) / np.linalg.norm(g0))
+            for e in eps]
 
 
 def main(argv=None) -> int:
@@ -107,7 +98,8 @@ def main(argv=None) -> int:
     if p.space.kind == "learned" and p.space.base.needs_reference:
         field_change = None  # 2S: the gradient depends on the reference, not known before the SFT stage
     else:
-        field_change = gradient_field_change(p.space, x0, sigma, np.asarray(p.start_logps, np.float64), eps)
+        field_change = gradient_field_change(p.space, x0, sigma, np.asarray(p.start_logps, np.float64),
+                                             np.stack([p.data["len_c"], p.data["len_r"]], 1), eps)
     if args.gradient_only:
         print(json.dumps({"recipe": args.recipe, "overrides": args.overrides, "space": p.space.describe(),
                           "sigma": sigma, "gradient_field_change": field_change}))

@@ -445,3 +445,23 @@ def test_budget_text_says_why_each_baseline_was_not_tuned():
     assert "as the recipe asks (comparison.tuning.coefficients lists none): DPO." in text
     assert "Not tuned (no numeric hyper-parameters): SFT." in text
     assert "not tuned here" not in budget_text(r, {"CPO": {}}) and "not tuned here" in budget_text(r, {})
+
+
+def test_fitness_noise_gradient_field_change_on_the_toy(tmp_path, capsys):
+    """benchmarks/fitness_noise.py --gradient-only through the search's own preparation: at toy scale
+    (margins of tens of nats) a squashed learned space moves the gradient field at sigma 0.03, and the
+    change grows with sigma."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fitness_noise", ROOT / "benchmarks" / "fitness_noise.py")
+    fitness_noise = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fitness_noise)
+    change = {}
+    for sigma in (0.01, 0.1):
+        assert fitness_noise.main(["--recipe", str(TOY), "-K", "3", "--gradient-only", f"output_dir={tmp_path / 'x'}",
+                                   f"dataset.cache_dir={tmp_path / 'cache'}", LEARNED_TOY[0], f"strategy.sigma={sigma}"]) == 0
+        out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert out["sigma"] == sigma and len(out["gradient_field_change"]) == 3
+        change[sigma] = np.array(out["gradient_field_change"])
+    assert np.all(change[0.01] > 0) and np.all(np.isfinite(change[0.1]))
+    assert np.mean(change[0.1]) > np.mean(change[0.01])
