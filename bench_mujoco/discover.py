@@ -54,7 +54,7 @@ import numpy as np
 
 from mpo import distributed
 from mpo.plots import plot_fitness
-from mpo.recipe import dump_yaml, load
+from mpo.recipe import load, start_run
 from mpo.run_folder import RunFolder, write_json_atomic, write_text_atomic
 
 from .discover_recipe import DiscoverRecipe, comparison_recipe, discovered_label, resolved
@@ -74,16 +74,18 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
         source = source or str(recipe)
         recipe = load_recipe(recipe, overrides)
     r = resolved(recipe, source)
-    folder = RunFolder(r.output_dir)
     writer = distributed.is_writer()  # with several processes, process 0 alone writes
     if r.strategy.population % distributed.process_count():
         from mpo.errors import ConfigError
 
         raise ConfigError(f"{source}: strategy.population: {r.strategy.population} members do not split over "
                           f"{distributed.process_count()} processes; choose a multiple of the process count")
-    # process 0 checks and describes the folder (and logs a finished run); the others only look
-    started = (folder.start(dump_yaml(r), kind="discover", recipe=source, seed=r.seed,
-                            processes=distributed.process_count()) if writer else not folder.done)
+    # process 0 starts the folder as every run command does (and logs a finished run); the others only look
+    if writer:
+        folder, started = start_run(r, "discover", source, processes=distributed.process_count())
+    else:
+        folder = RunFolder(r.output_dir)
+        started = not folder.done
     if not started:
         return folder.path
 
