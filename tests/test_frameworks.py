@@ -1,5 +1,7 @@
 """One definition, three frameworks: NumPy, JAX (jit, grad, vmap) and PyTorch (autograd) agree."""
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -90,3 +92,22 @@ def test_learned_objective_file_loads_identically_in_jax_and_torch(tmp_path, jax
     np.testing.assert_allclose(b, a, rtol=1e-12)
     np.testing.assert_allclose(c, a, rtol=1e-12)
     assert loaded.params["phi_inv"].shift == -15.0 and loaded.params["phi_inv"].scale == 5.0
+
+
+@pytest.mark.parametrize("path", sorted((Path(__file__).resolve().parents[1] / "recipes" / "discover" / "found").glob("*.json")),
+                         ids=lambda p: p.stem)
+def test_shipped_found_objectives_train_at_llm_scale_in_float32(path):
+    """What a search found on trajectories (norms of thousands of nats) goes to the LLM rows unchanged: on
+    sequence log-likelihoods of tens to hundreds of nats, in float32 as a trainer runs it, the loss and
+    its gradients are finite and the chosen answer is pushed up."""
+    obj = mpo.load_objective(path)
+    rng = np.random.default_rng(0)
+    lw = torch.tensor(rng.uniform(-300.0, -5.0, 64), dtype=torch.float32, requires_grad=True)
+    ll = torch.tensor(rng.uniform(-300.0, -5.0, 64), dtype=torch.float32, requires_grad=True)
+    n = torch.tensor(rng.integers(5, 200, 64), dtype=torch.float32)
+    batch = mpo.PairBatch(lw, ll, ref_logp_chosen=lw.detach() + 1.0, ref_logp_rejected=ll.detach() - 1.0,
+                           len_chosen=n, len_rejected=n)
+    loss = obj(batch).mean()
+    loss.backward()
+    assert torch.isfinite(loss) and torch.isfinite(lw.grad).all() and torch.isfinite(ll.grad).all()
+    assert (lw.grad <= 0).all() and lw.grad.abs().sum() > 0  # descent raises log pi(chosen)
