@@ -47,7 +47,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .errors import ConfigError, FileFormatError, nearest
-from .numerics import as_float, logit_from_logp, logsigmoid
+from .numerics import as_float, logit_from_logp, logsigmoid, sigmoid
 
 ACTIVATIONS = ("x", "relu_sq", "cube", "relu_sqrt", "relu_cbrt", "relu_log", "exp", "tanh", "logit_clip")
 EPS = 1e-6
@@ -132,16 +132,15 @@ class LearnedFunction:
     def __call__(self, xp, x, squash: bool = False):
         p = {k: as_float(xp, getattr(self, k), x) for k in ("w_in", "b_in", "w_out", "bias", "skip")}
         w_in, w_out, skip = xp.maximum(p["w_in"], 0.0), xp.maximum(p["w_out"], 0.0), xp.maximum(p["skip"], 0.0)
+        squashed = self.hidden_input == "squashed"
         xn = (x - self.shift) / self.scale
-        if self.hidden_input == "squashed":
-            xn = xp.exp(logsigmoid(xp, xn))
+        if squashed:
+            xn = sigmoid(xp, xn)
         z = xp.clip(xn[..., None] * w_in + p["b_in"], -Z_MAX, Z_MAX)  # (..., hidden)
         per = self.hidden // len(ACTIVATIONS)
         acts = [_activation(xp, name, z[..., i * per : (i + 1) * per]) for i, name in enumerate(ACTIVATIONS)]
-        out = xp.sum(xp.concat(acts, axis=-1) * w_out, axis=-1)
-        if self.hidden_input == "squashed":
-            out = out * self.scale
-        out = out + p["bias"]
+        hidden = xp.sum(xp.concat(acts, axis=-1) * w_out, axis=-1)
+        out = (hidden * self.scale if squashed else hidden) + p["bias"]
         if self.role == "g":
             return out + skip[0] * logsigmoid(xp, x)
         return out + skip[0] * x + skip[1] * logit_from_logp(xp, x, squash)
