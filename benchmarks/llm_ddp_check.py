@@ -1,14 +1,18 @@
-"""Two processes (accelerate launch, DDP over gloo on the CPU) against one, with the same global batch:
-the loss curves of ``mpo train`` side by side.
+"""Two processes (torchrun, DDP over gloo on the CPU) against one, with the same global batch: the
+loss curves of ``mpo train`` side by side.
 
     python benchmarks/llm_ddp_check.py --recipe recipes/llm/smollm2/dpo.yaml \\
         --data runs/bench_llm/ifeval_quick/data/base/train.jsonl --batch 4 --steps 8
 
-One process trains with ``per_device_train_batch_size = batch``; two processes with ``batch / 2`` each
-(accelerate hands process i the i-th of each pair of consecutive micro-batches, so every optimizer step
-sees the same pairs), gradients averaged by DDP. The script prints each step's loss from both runs'
-``metrics.jsonl``, the largest absolute and relative difference, and the wall time of each run.
-Differences come from float summation order only (gradients reduced across processes).
+One process trains with ``per_device_train_batch_size = batch``; two processes with ``batch / 2`` each.
+Both shuffle with accelerate's seedable sampler (transformers' default), so the permutation is the
+same, and accelerate hands process i the i-th of each pair of consecutive micro-batches: every optimizer
+step sees the same pairs, and gradients are averaged by DDP. What is left is float summation order.
+
+The two processes are started by ``torch.distributed.run``: ``accelerate launch --cpu --num_processes 2``
+starts one process, not two (its CPU path leaves spawning to MPI), which an earlier version of this
+script used and which trained one process on half the batch. The script refuses a run whose
+``run.json`` does not record the number of processes it asked for.
 """
 
 from __future__ import annotations
@@ -53,11 +57,11 @@ def main(argv=None) -> int:
     runs = {
         "1 process": ([sys.executable, "-m", "mpo.cli", "train", args.recipe, *common, f"output_dir={out / 'one'}",
                        f"training.per_device_train_batch_size={args.batch}"], out / "one"),
-        "2 processes": ([sys.executable, "-m", "accelerate.commands.launch", "--cpu", "--num_processes", "2",
-                         "--num_machines", "1", "--mixed_precision", "no", "--dynamo_backend", "no", "-m", "mpo.cli",
+        "2 processes": ([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m", "mpo.cli",
                          "train", args.recipe, *common, f"output_dir={out / 'two'}",
                          f"training.per_device_train_batch_size={args.batch // 2}"], out / "two"),
     }
+    processes = {"1 process": 1, "2 processes": 2}
     walls, curves = {}, {}
     for name, (cmd, run_dir) in runs.items():
         t0 = time.perf_counter()
@@ -65,6 +69,10 @@ def main(argv=None) -> int:
         walls[name] = time.perf_counter() - t0
         if res.returncode != 0:
             print(res.stderr[-4000:], file=sys.stderr)
+            return 1
+        ran = json.loads((run_dir / "run.json").read_text()).get("processes")
+        if ran != processes[name]:
+            print(f"{name}: run.json records {ran} processes, expected {processes[name]}", file=sys.stderr)
             return 1
         curves[name] = losses(run_dir)
     a, b = curves["1 process"], curves["2 processes"]

@@ -223,6 +223,7 @@ def prepare(r: LLMRecipe, folder: RunFolder) -> LLMRun:
     record = model_record(r, tokenizer.chat_template)
     dropped = sum(d["identical_dropped"] for part in data_stats.values() for d in part.values())
     info = {**record, "name": r.name, "seed": r.seed, "status": "running",
+            "processes": state.num_processes,  # the data-parallel world: each step's global batch is split over it
             "objectives": {r.stages[i].name: objectives[i].to_dict() for i in range(len(r.stages))},
             "stages": [{"name": s.name, "kind": s.kind, "dir": str(stage_dirs[i].relative_to(run_dir))}
                        for i, s in enumerate(r.stages)],

@@ -42,10 +42,10 @@ def stage_logs(run_dir, stage):
     return [m for m in metrics(run_dir) if m["stage"] == stage and "loss" in m]
 
 
-def check_run_folder(run_dir, model_dir, objective_name, stages):
+def check_run_folder(run_dir, model_dir, objective_name, stages, processes=1):
     assert (run_dir / "DONE").exists()
     info = json.loads((run_dir / "run.json").read_text())
-    assert info["status"] == "done"
+    assert info["status"] == "done" and info["processes"] == processes
     assert info["model"] == {"name_or_path": str(model_dir), "revision": None, "trust_remote_code": False,
                              "dtype": "float32", "load_in_4bit": False}
     assert info["tokenizer"]["name_or_path"] == str(model_dir)
@@ -257,7 +257,7 @@ def test_two_processes_ddp_on_cpu(work, tmp_path):
                           "train", str(path)], env=env, capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.stdout.count("run folder:") == 1
-    check_run_folder(out, work["model"], "dpo", ["sft", "po"])
+    check_run_folder(out, work["model"], "dpo", ["sft", "po"], processes=2)
     for stage in ("0-sft", "1-po"):
         assert json.loads((out / "stages" / stage / "DONE").read_text())["global_step"] == 64 // (2 * 4)
     steps = [(m["stage"], m["step"]) for m in metrics(out)]
