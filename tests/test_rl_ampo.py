@@ -111,6 +111,29 @@ def test_actor_stays_at_the_scale_of_log_probabilities_with_algorithm_1s_target(
     assert scale["eq14"][:, -5:].mean() > 2 * scale["eq14"][:, 5:10].mean()  # and still growing
 
 
+def test_renormalising_an_early_stopped_projection_gives_a_policy_and_changes_the_run():
+    """``projection_renormalize`` (the public code's step after its 10 halvings): a bisection stopped
+    after 3 halvings leaves sum pi away from 1, renormalised it is 1; a short run with it differs from
+    one without, and both stay finite."""
+    import jax.numpy as jnp
+
+    from mpo.rl.ampo import AMPOConfig, projected_policy, run_seeds
+    from mpo.rl.projections import potential
+
+    x = jnp.asarray(np.random.default_rng(0).normal(size=(64, 3)) * 3, jnp.float32)
+    pot = potential("tsallis", q=1.5)
+    raw, lam = projected_policy(x, pot, n_iter=3)
+    fixed, lam2 = projected_policy(x, pot, n_iter=3, renormalize=True)
+    assert np.abs(np.exp(np.asarray(raw)).sum(-1) - 1).max() > 1e-2
+    np.testing.assert_allclose(np.exp(np.asarray(fixed)).sum(-1), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(np.asarray(lam), np.asarray(lam2))
+    cfg = AMPOConfig(mirror_map={"name": "tsallis", "q": 1.5}, total_timesteps=3 * 4 * 16, num_envs=4, num_steps=16,
+                     update_epochs=1, num_minibatches=2, projection_iters=3)
+    a = run_seeds(cfg, seeds=2)["entropy"]  # the policy's entropy per update: the returns are too coarse to show it
+    b = run_seeds(cfg.replace(projection_renormalize=True), seeds=2)["entropy"]
+    assert np.isfinite(a).all() and np.isfinite(b).all() and not np.array_equal(a, b)
+
+
 def test_progress_is_reported_once_per_update_and_changes_nothing():
     """``on_update`` (the progress bar of ``mpo rl``) sees each update once however many seeds are
     vmapped, and the curves are the same with and without it."""

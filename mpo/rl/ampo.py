@@ -68,6 +68,9 @@ class AMPOConfig:
     ent_coef: float = 0.01               # ppo only
     hidden: int = 64
     projection_iters: int | None = None  # bisection halvings for maps without an exact projection
+    # Divide the projected policy by its sum, as the thesis's public code does after its 10 halvings
+    # (a bisection stopped early leaves |sum pi - 1| of the bracket's width); ours stops at float precision.
+    projection_renormalize: bool = False
     target: Literal["grad_h", "eq14"] = "grad_h"  # Algorithm 1's grad h(pi^t) (lambda^t in), or eq. (14)'s (left out)
     normalize_advantages: bool = True    # per minibatch, as the thesis's public code does
 
@@ -139,6 +142,20 @@ class Transition(NamedTuple):
     entropy: Any    # of pi^t at the state (a diagnostic: how close to deterministic)
 
 
+def projected_policy(x, pot, n_iter: int | None = None, renormalize: bool = False):
+    """eq. (13)'s Bregman projection of the mirror coordinates ``x = eta f``: (log pi, lambda). With
+    ``renormalize`` the policy is divided by its sum afterwards, as the thesis's public code does after
+    its 10 halvings; lambda is the projection's either way."""
+    import jax
+
+    from .projections import project
+
+    proj = project(x, pot, n_iter=n_iter)
+    if renormalize:
+        return proj.log_pi - jax.nn.logsumexp(proj.log_pi, axis=-1, keepdims=True), proj.lam
+    return proj.log_pi, proj.lam
+
+
 def make_env(name: str):
     """A gymnax environment with episode logging and the five-value step (see the module docstring)."""
     try:
@@ -204,7 +221,6 @@ def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
     import optax
 
     from .piecewise_map import PiecewiseLinearPotential
-    from .projections import project
 
     env, env_params = make_env(cfg.env)
     n_actions = env.action_space(env_params).n
@@ -218,8 +234,7 @@ def make_train(cfg: AMPOConfig, on_update: Callable[[Any], None] | None = None):
         if cfg.loss == "ppo":
             logp = jax.nn.log_softmax(f)
             return logp, jnp.zeros(f.shape[:-1], f.dtype)
-        proj = project(eta * f, pot, n_iter=cfg.projection_iters)
-        return proj.log_pi, proj.lam
+        return projected_policy(eta * f, pot, cfg.projection_iters, cfg.projection_renormalize)
 
     def schedule(count):
         frac = 1.0 - (count // (cfg.num_minibatches * cfg.update_epochs)) / cfg.num_updates
