@@ -156,7 +156,8 @@ def test_shipped_recipes_validate():
         assert r.kind == ("ifeval_bench" if path.stem.startswith("ifeval") else "llm_bench")
     q = validate_file(ROOT / "recipes" / "bench_llm" / "quickstart.yaml")
     assert [o.label for o in q.objectives] == ["SFT", "DPO", "IPO", "CPO", "ORPO", "SimPO", "TA-MPO (1)",
-                                               "TA-MPO (2)", "TA-MPO (3)", "discovered on TLA noisy-0.3"]
+                                               "TA-MPO (2)", "TA-MPO (3)", "discovered on TLA noisy-0.3",
+                                               "learned on TLA noisy-0.3"]
     assert [s.name for s in q.settings] == ["base", "noisy-0.3", "mixed"] and q.seeds == 3
 
 

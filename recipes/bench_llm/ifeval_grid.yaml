@@ -1,11 +1,12 @@
 # The verifiable-instruction bench's whole grid: SmolLM2-135M-Instruct aligned on its own samples with
-# every Table 2 objective, TA-MPO (1)(2)(3), SFT on the chosen answers and the objective discovered on the
-# MuJoCo bench, on three settings (the checkers' labels, 30% of them flipped, and a judge biased to
-# length), two seeds. Resumable per cell: run the same command again after an interruption.
+# every Table 2 objective, TA-MPO (1)(2)(3), SFT on the chosen answers and the two objectives
+# discovered on the MuJoCo bench (CPO's coefficients, and the learned 1S-MPO), on three settings (the
+# checkers' labels, 30% of them flipped, and a judge biased to length), two seeds. Resumable per cell:
+# run the same command again after an interruption.
 #     mpo bench-llm recipes/bench_llm/ifeval_grid.yaml
 base: ifeval_quick.yaml
 name: ifeval_grid
-description: SmolLM2-135M-Instruct on verifiable instructions, the whole grid (10 objectives x 3 settings x 2 seeds)
+description: SmolLM2-135M-Instruct on verifiable instructions, the whole grid (11 objectives x 3 settings x 2 seeds)
 prompts: {train: 300, held_out: 150}
 settings:
   - {name: base, kind: base}
@@ -22,4 +23,5 @@ objectives:
   - {recipe: ../llm/smollm2/ta-mpo-2-quadratic.yaml}
   - {recipe: ../llm/smollm2/ta-mpo-3-sigmoid.yaml}
   - {recipe: ../llm/smollm2/discovered-tla-noisy03.yaml, label: discovered on TLA noisy-0.3}
+  - {recipe: ../llm/smollm2/discovered-tla-1s-learned-noisy03.yaml, label: learned on TLA noisy-0.3}
 seeds: 2

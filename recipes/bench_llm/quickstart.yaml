@@ -1,10 +1,10 @@
 # The LLM bench's full grid (docs/bench_llm.md): the synthetic task, a 2-layer Llama and its two
-# generators trained from scratch (cached), 512 preference pairs per setting, ten objectives x three
+# generators trained from scratch (cached), 512 preference pairs per setting, eleven objectives x three
 # settings x three seeds with LoRA, judged by the task's Bradley-Terry judge through AlpacaEval.
 # `mpo bench-llm recipes/bench_llm/quickstart.yaml` runs it all on a 2-core CPU.
 kind: llm_bench
 name: quickstart
-description: ten objectives x base, noisy 0.3, mixed; 3 seeds; 2-core CPU
+description: eleven objectives x base, noisy 0.3, mixed; 3 seeds; 2-core CPU
 task:
   kinds: [add, sort, reverse, count, wrap]
   length_bias: 0.3
@@ -35,6 +35,7 @@ objectives:
   - {recipe: ../llm/synthetic/ta-mpo-2-quadratic.yaml}
   - {recipe: ../llm/synthetic/ta-mpo-3-sigmoid.yaml}
   - {recipe: ../llm/synthetic/discovered-tla-noisy03.yaml, label: discovered on TLA noisy-0.3}
+  - {recipe: ../llm/synthetic/discovered-tla-1s-learned-noisy03.yaml, label: learned on TLA noisy-0.3}
 seeds: 3
 evaluation:
   instructions: 200
