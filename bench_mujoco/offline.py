@@ -109,6 +109,9 @@ def initial_params(config: PolicyConfig, n_agents: int, init: str | Mapping[str,
     if isinstance(init, str):
         if init != "random":
             raise ValueError(f"init must be 'random' or a parameter mapping, got {init!r}")
+        # A stride rather than numpy's SeedSequence, on purpose: agents of different seeds never share a
+        # stream while n_agents < 100_003, and every published bench agent was drawn this way
+        # (SeedSequence would redraw them all, and every table in docs/ with them).
         agents = [init_params(config, seed=seed * 100_003 + i) for i in range(n_agents)]
         if normalizer is not None:
             for a in agents:
