@@ -3,7 +3,7 @@
 # updates = 640k steps, 10 epochs of 4 minibatches, Adam 1e-3 annealed, gradient norm 0.5, GAE
 # lambda 0.95, gamma 0.99, constant step size eta 1) and 100 seeds, as the text says (the caption says
 # 50). PPO: learning rate 2.5e-4, 4 epochs, 10 minibatches, entropy 0.01, clip 0.2.
-# GPU work, or about 4 hours on 2 cores (100 seeds x 12 runs; a rerun resumes at the first missing
+# GPU work, or about 3 hours on 2 cores (100 seeds x 12 runs, 6-28 min each; a rerun resumes at the first missing
 # (environment, row)); the CPU preset is ampo_cpu.yaml. docs/rl.md has the results.
 kind: rl
 name: ampo_figure1
