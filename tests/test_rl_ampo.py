@@ -67,6 +67,8 @@ def test_grad_h_target_is_algorithm_1_and_gives_eq14s_policies(name):
     ({"loss": "ppo", "mirror_map": "l2"}, "loss: ppo trains the softmax policy"),
     ({"eta": 0.0}, "eta: expected a number > 0"),
     ({"mirror_map": "l3"}, "unknown omega-potential 'l3'"),
+    ({"projection_renormalize": "maybe"}, "projection_renormalize: expected true or false, got 'maybe'"),
+    ({"anneal_lr": "no"}, "anneal_lr: expected true or false, got 'no'"),
 ])
 def test_bad_settings_are_refused(changes, message):
     from mpo.rl.ampo import AMPOConfig

@@ -86,6 +86,9 @@ class AMPOConfig:
         for k in ("gamma", "gae_lambda"):
             if not 0.0 <= getattr(self, k) <= 1.0:
                 raise ConfigError(f"{k}: expected a number in [0, 1], got {getattr(self, k)!r}")
+        for k in ("anneal_lr", "normalize_advantages", "projection_renormalize"):
+            if not isinstance(getattr(self, k), bool):  # a string such as "no" would be truthy
+                raise ConfigError(f"{k}: expected true or false, got {getattr(self, k)!r}")
         if self.target not in ("eq14", "grad_h"):
             raise ConfigError(f"target: expected eq14 (eq. (14) as written) or grad_h (Algorithm 1, Line 1: "
                               f"grad h(pi^t), lambda^t included), got {self.target!r}")
