@@ -256,6 +256,14 @@ def _check(tp, value, where: str, source: str):
     return value
 
 
+def check_field_types(schema, data: Mapping, source: str, where: str) -> None:
+    """The values of a partial mapping checked against the types of ``schema``'s fields of the same
+    names (the caller has checked the names): for settings merged before the dataclass is built."""
+    hints = typing.get_type_hints(schema)
+    for key, value in data.items():
+        _check(hints[key], value, f"{where}.{key}", source)
+
+
 def build(schema, data, source: str, where: str = ""):
     """An instance of the dataclass ``schema`` from ``data``, every key and value checked."""
     if not where and isinstance(data, Mapping):

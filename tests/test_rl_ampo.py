@@ -200,6 +200,10 @@ def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
     ("ampo.rows.2.mirror_map={name: tsallis, q: high}",
      "ampo.rows.2.mirror_map: mirror map 'tsallis': parameter 'q' must be a finite number, got 'high'"),
     ("ampo.rows.2.mirror_map={name: tsallis, q: true}", "parameter 'q' must be a finite number, got True"),
+    # a setting of the wrong type, named by its key (gamma as text was a TypeError from comparing it)
+    ("ampo.settings.gamma=abc", "ampo.settings.gamma: expected a number, got 'abc'"),
+    ("ampo.rows.0.settings.projection_renormalize=maybe",
+     "ampo.rows.0.settings.projection_renormalize: expected true or false, got 'maybe'"),
 ])
 def test_bad_ampo_recipes_are_refused_before_work(override, message, capsys):
     assert main(["rl", str(ROOT / "recipes/rl/ampo_smoke.yaml"), override, "--dry-run"]) == 2

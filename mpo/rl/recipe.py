@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Literal, Mapping
 
 from mpo.es import StrategySpec
-from mpo.recipe import build, check_folder_name, fail
+from mpo.recipe import build, check_field_types, check_folder_name, fail
 
 from .networked import MAX_EXACT_ENTRIES
 
@@ -319,6 +319,7 @@ def _check_ampo(r: RLRecipe, data: Mapping, source: str) -> RLRecipe:
                 if k not in keys or k in ("env", "loss", "mirror_map", "eta", "eta_growth"):
                     raise fail(source, f"{where}.{k}", f"not an AMPOConfig setting (loss, mirror_map, eta and "
                                                        f"eta_growth are row keys).{nearest(k, keys)}")
+            check_field_types(AMPOConfig, settings, source, where)  # a string for a number or a flag stops here
         if row.loss == "ampo":  # the map alone first, so that its errors name its key
             try:
                 as_potential(row.mirror_map)
@@ -380,6 +381,7 @@ def _check_search(r: RLRecipe, source: str) -> RLRecipe:
         if k not in keys or k in ("env", "loss", "mirror_map", "eta", "eta_growth"):
             raise fail(source, f"search.settings.{k}", f"not an AMPOConfig setting (the search sets loss, mirror_map "
                                                        f"and eta itself).{nearest(k, keys)}")
+    check_field_types(AMPOConfig, s.settings, source, "search.settings")
     rows = {row.name for row in r.ampo.rows}
     for i, env in enumerate(s.envs):
         if learned_row_name(env) in rows:
