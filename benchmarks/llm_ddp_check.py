@@ -54,16 +54,15 @@ def main(argv=None) -> int:
               "training.logging_steps=1", "training.gradient_accumulation_steps=1", f"training.save_steps={10**6}"]
     env = {**os.environ, "OMP_NUM_THREADS": "1", "TQDM_DISABLE": "1",
            "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
-    runs = {
+    runs = {  # name: (command, run folder, processes run.json must record)
         "1 process": ([sys.executable, "-m", "mpo.cli", "train", args.recipe, *common, f"output_dir={out / 'one'}",
-                       f"training.per_device_train_batch_size={args.batch}"], out / "one"),
+                       f"training.per_device_train_batch_size={args.batch}"], out / "one", 1),
         "2 processes": ([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m", "mpo.cli",
                          "train", args.recipe, *common, f"output_dir={out / 'two'}",
-                         f"training.per_device_train_batch_size={args.batch // 2}"], out / "two"),
+                         f"training.per_device_train_batch_size={args.batch // 2}"], out / "two", 2),
     }
-    processes = {"1 process": 1, "2 processes": 2}
     walls, curves = {}, {}
-    for name, (cmd, run_dir) in runs.items():
+    for name, (cmd, run_dir, expected) in runs.items():
         t0 = time.perf_counter()
         res = subprocess.run(cmd, env=env, capture_output=True, text=True)
         walls[name] = time.perf_counter() - t0
@@ -71,8 +70,8 @@ def main(argv=None) -> int:
             print(res.stderr[-4000:], file=sys.stderr)
             return 1
         ran = json.loads((run_dir / "run.json").read_text()).get("processes")
-        if ran != processes[name]:
-            print(f"{name}: run.json records {ran} processes, expected {processes[name]}", file=sys.stderr)
+        if ran != expected:
+            print(f"{name}: run.json records {ran} processes, expected {expected}", file=sys.stderr)
             return 1
         curves[name] = losses(run_dir)
     a, b = curves["1 process"], curves["2 processes"]
