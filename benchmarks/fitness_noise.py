@@ -52,11 +52,23 @@ def spearman(a, b) -> float:
 
 
 def pair_snr(d: np.ndarray) -> dict:
-    """d (K directions, S repeats): one-way ANOVA of the antithetic differences."""
+    """d (K directions, S repeats): one-way ANOVA of the antithetic differences.
+
+    With few directions the signal's estimate is coarse, so its 95% interval comes with it: under the
+    random-effects model F = MS_between / MS_within is (1 + S snr) times an F(K - 1, K (S - 1)) variable,
+    which gives the interval and the p-value of "no signal at all"."""
+    from scipy import stats
+
     K, S = d.shape
     noise = float(np.mean(np.var(d, axis=1, ddof=1)))
-    signal = float(max(np.var(d.mean(1), ddof=1) - noise / S, 0.0))
-    return {"noise_var": noise, "signal_var": signal, "snr": signal / noise if noise > 0 else float("inf")}
+    between = float(np.var(d.mean(1), ddof=1))
+    signal = float(max(between - noise / S, 0.0))
+    out = {"noise_var": noise, "signal_var": signal, "snr": signal / noise if noise > 0 else float("inf")}
+    if noise > 0 and K > 1 and S > 1:
+        F, df = S * between / noise, (K - 1, K * (S - 1))
+        lo, hi = (max((F / stats.f.ppf(q, *df) - 1) / S, 0.0) for q in (0.975, 0.025))
+        out |= {"F": F, "p_no_signal": float(stats.f.sf(F, *df)), "snr_95": [float(lo), float(hi)]}
+    return out
 
 
 def gradient_field_change(space, x0, sigma, logps, lengths, eps) -> list[float]:
@@ -78,8 +90,13 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=12345, help="directions, keys and evaluation starts")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     ap.add_argument("--gradient-only", action="store_true", help="only the gradient field's change (no training)")
+    ap.add_argument("--schemes", default="pair,all",
+                    help="key schemes to train: pair (a key per pair, the SNR's) and all (one key, the rank agreement's)")
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
+    schemes = tuple(args.schemes.split(","))
+    if not schemes or schemes[0] != "pair" or not set(schemes) <= {"pair", "all"} or len(set(schemes)) != len(schemes):
+        ap.error("--schemes: 'pair' or 'pair,all' (the SNR is read from the pair scheme)")
 
     from bench_mujoco.xla_cpu import pin_xla_cpu
 
@@ -113,7 +130,7 @@ def main(argv=None) -> int:
 
     # Scheme "pair": pair k shares its key, pairs differ (today's); scheme "all": every member one key.
     pop, ks = [], []
-    for scheme in ("pair", "all"):
+    for scheme in schemes:
         for s in range(S):
             k = keys(K + 1)
             k_member = np.concatenate([k[:K], k[:K], k[K:]]) if scheme == "pair" else np.repeat(k[:1], M, 0)
@@ -124,17 +141,17 @@ def main(argv=None) -> int:
     train_s = time.perf_counter() - t0
     n_agents = pop.shape[0]
     f = r.fitness
-    seeds = rng.integers(2**31 - 1, size=(2, 2 * S))
+    seeds = rng.integers(2**31 - 1, size=(2, 2 * S))  # drawn for both schemes, so one scheme meets the same starts
     returns = np.empty((2, n_agents, E))  # (evaluation set, agent, episode)
     t1 = time.perf_counter()
     for a in range(2):  # each repeat's agents meet their repeat's starts (as one generation's members do)
-        for s in range(2 * S):
+        for s in range(len(schemes) * S):
             sl = slice(s * M, (s + 1) * M)
             res = evaluate_agents({k: v[sl] for k, v in params.items()}, p.config, p.task, E, int(seeds[a, s]),
                                   f.engine, f.deterministic, f.episode_length, r.nthread, common_noise=True)
             returns[a, sl] = res["return"]
     eval_s = time.perf_counter() - t1
-    fit = returns.mean(2).reshape(2, 2, S, M)  # (evaluation set, scheme, repeat, member)
+    fit = returns.mean(2).reshape(2, len(schemes), S, M)  # (evaluation set, scheme, repeat, member)
     if failed:
         print(f"diverged agents: {failed}", file=sys.stderr)
 
@@ -164,13 +181,14 @@ def main(argv=None) -> int:
               for m in range(1, S // 2 + 1)}
     rank = {scheme: float(np.mean([spearman(fit[0, i, s, :2 * K], fit[0, i, t, :2 * K])
                                    for s in range(S) for t in range(s + 1, S)]))
-            for i, scheme in enumerate(("pair", "all"))}
+            for i, scheme in enumerate(schemes)}
     out = {
         "recipe": args.recipe, "overrides": args.overrides, "space": p.space.describe(), "dim": int(x0.shape[0]),
         "sigma": sigma, "directions": K, "repeats": S, "episodes": E, "agents_trained": n_agents,
         "fixed": {"mean": float(x0_fit.mean()), "sd_total": total_var**0.5, "sd_evaluation": eval_var**0.5,
                   "sd_training": max(total_var - eval_var, 0.0) ** 0.5, "sd_per_episode": per_episode_sd},
         "pairs": {"mean_abs_d": float(np.mean(np.abs(d))), "signal_sd": signal**0.5, "noise_sd": noise**0.5,
+                  "per_evaluation_set": snr,
                   "noise_sd_evaluation": d_eval**0.5, "noise_sd_training": d_train**0.5,
                   "snr": signal / noise if noise > 0 else None,
                   "predicted": [predicted(m, e) for m in (1, 2, 4) for e in sorted({E // 2 or 1, E, 2 * E, 5 * E})],
@@ -179,6 +197,8 @@ def main(argv=None) -> int:
         "train_s_per_agent": round(train_per_agent, 3), "eval_s_per_episode": round(eval_per_episode, 4),
         "train_s": round(train_s, 1), "eval_s": round(eval_s, 1), "diverged": failed,
         "host": platform.node(), "processor": platform.processor() or platform.machine(),
+        # the raw fitnesses, (evaluation set, key scheme, repeat, member: +eps_1..K, -eps_1..K, x0)
+        "fitness": np.round(fit, 2).tolist(),
     }
     text = json.dumps(out)
     print(text)

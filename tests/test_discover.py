@@ -465,3 +465,26 @@ def test_fitness_noise_gradient_field_change_on_the_toy(tmp_path, capsys):
         change[sigma] = np.array(out["gradient_field_change"])
     assert np.all(change[0.01] > 0) and np.all(np.isfinite(change[0.1]))
     assert np.mean(change[0.1]) > np.mean(change[0.01])
+
+
+def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is_no_signal():
+    """The one-way ANOVA of antithetic differences (benchmarks/fitness_noise.py): with a known signal
+    the 95% interval of the SNR covers it in about 95% of draws; with none, "no signal" is not
+    rejected more often than 5%, and few directions give a wide interval (what the docs quote)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fitness_noise", ROOT / "benchmarks" / "fitness_noise.py")
+    fitness_noise = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fitness_noise)
+    rng = np.random.default_rng(0)
+    covered, rejected, widths = 0, 0, []
+    for _ in range(400):
+        d = rng.normal(0, 0.5, (12, 1)) + rng.normal(0, 1, (12, 3))  # true snr 0.25
+        lo, hi = fitness_noise.pair_snr(d)["snr_95"]
+        covered += lo <= 0.25 <= hi
+        null = fitness_noise.pair_snr(rng.normal(0, 1, (6, 3)))
+        rejected += null["p_no_signal"] < 0.05
+        widths.append(null["snr_95"][1])
+    assert 0.90 <= covered / 400 <= 0.99
+    assert rejected / 400 <= 0.09
+    assert np.median(widths) > 0.2  # 6 directions x 3 repeats cannot resolve a small SNR
