@@ -15,11 +15,12 @@ Printed (one JSON line; ``--out`` also writes it):
   split into the evaluation's part (from the two evaluations of the same agent) and the training's;
 * ``pairs``: the antithetic difference ``d = F(+) - F(-)``: its noise variance (within a direction,
   across repeats) and its signal variance (between directions, minus the noise's share), and their
-  ratio, the signal-to-noise ratio of one pair comparison (SNR); predicted for ``m`` agents per member
+  ratio, the signal-to-noise ratio of one pair comparison (SNR), per evaluation set with its 95%
+  interval and the p-value of no signal (few directions leave the interval wide); predicted for ``m`` agents per member
   and ``E'`` episodes from the two noise parts, and checked directly by averaging repeats;
 * ``rank_agreement``: Spearman's correlation of the 2K members' fitnesses between two repeats (what a
   rank-shaped ES update sees), per-pair keys (today) against all members sharing one key (the
-  ``fitness.common_seeds`` scheme);
+  ``fitness.common_seeds`` scheme; ``--schemes pair`` trains only the first, half the agents);
 * seconds per agent trained and per episode evaluated, so each option's signal per second;
 * ``gradient_field_change``: how much a perturbation changes what the inner loop is told, the
   relative change |grad L(x0 + sigma eps) - grad L(x0)| / |grad L(x0)| of the objective's gradient in
