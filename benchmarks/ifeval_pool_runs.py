@@ -1,0 +1,74 @@
+"""Pool several verifiable-instruction bench runs that share their held-out prompts (the same preset at
+other training seeds, say) into one IFEval table, through the bench's own ``ifeval_table`` and
+``ifeval_markdown``: each accuracy as mean ± SE over every run's seeds, each row's gain over the start
+model paired by prompt (each prompt's verdict averaged over the pooled seeds).
+
+    python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_corrected runs/bench_llm/ifeval_quick_corrected_seed1
+
+Refused (exit 2): a run not finished, runs whose held-out prompts, start-model verdicts, rows, settings
+or model differ, or two runs that trained a cell with the same seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", help="ifeval_bench run folders (each with DONE)")
+    ap.add_argument("--out", help="also write the table (markdown) here")
+    args = ap.parse_args(argv)
+
+    from bench_llm.ifeval_recipe import load_recipe
+    from bench_llm.ifeval_run import ifeval_markdown, ifeval_table
+    from bench_llm.run import _slug
+    from mpo.errors import MPOError
+
+    first, start, held, scored, trained = None, None, None, {}, {}
+    for run in map(Path, args.runs):
+        if not (run / "DONE").exists():
+            ap.exit(2, f"{run}: not a finished ifeval_bench run (no DONE); run its mpo bench-llm command to the end\n")
+        try:
+            r = load_recipe(run / "resolved_recipe.yaml")
+        except MPOError as e:
+            ap.exit(2, f"{run}: {e}\n")
+        run_held = json.loads((run / "prompts.json").read_text())
+        run_start = json.loads((run / "reference" / "ifeval.json").read_text())
+        key = ([o.label for o in r.objectives], [s.name for s in r.settings], r.model)
+        if first is None:
+            first, start, held = (r, key), run_start, run_held
+        elif run_held != held or run_start["prompt_strict"] != start["prompt_strict"]:
+            ap.exit(2, f"{run}: its held-out prompts or the start model's verdicts differ from {args.runs[0]}'s\n")
+        elif key != first[1]:
+            ap.exit(2, f"{run}: rows, settings or model differ from {args.runs[0]}'s: {key} against {first[1]}\n")
+        for row in r.objectives:
+            for s in r.settings:
+                for k in range(r.seeds):
+                    cell = run / "cells" / _slug(row.label) / s.name / f"seed-{k}" / "ifeval.json"
+                    if not cell.exists():  # a diverged cell: the run's own table leaves it out too
+                        continue
+                    seed = r.seed + k
+                    if seed in trained.setdefault((row.label, s.name), []):
+                        ap.exit(2, f"{cell}: training seed {seed} of {row.label} / {s.name} is already pooled\n")
+                    trained[(row.label, s.name)].append(seed)
+                    scored.setdefault((row.label, s.name), []).append(json.loads(cell.read_text()))
+    r = dataclasses.replace(first[0], name="pooled: " + ", ".join(Path(x).name for x in args.runs))
+    text = ifeval_markdown(r, ifeval_table(r, start, scored))
+    seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in trained.items())
+    text += f"\nPooled cells: {seeds}.\n"
+    print(text, end="")
+    if args.out:
+        Path(args.out).write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
