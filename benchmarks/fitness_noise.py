@@ -96,7 +96,7 @@ def main(argv=None) -> int:
     ap.add_argument("overrides", nargs="*")
     args = ap.parse_args(argv)
     schemes = tuple(args.schemes.split(","))
-    if not schemes or schemes[0] != "pair" or not set(schemes) <= {"pair", "all"} or len(set(schemes)) != len(schemes):
+    if schemes not in (("pair",), ("pair", "all")):
         ap.error("--schemes: 'pair' or 'pair,all' (the SNR is read from the pair scheme)")
 
     from bench_mujoco.xla_cpu import pin_xla_cpu

@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     from bench_llm.run import _slug
     from mpo.errors import MPOError
 
-    first, start, held, scored, trained = None, None, None, {}, {}
+    first, first_key, start, held, scored, trained = None, None, None, None, {}, {}
     for run in map(Path, args.runs):
         if not (run / "DONE").exists():
             ap.exit(2, f"{run}: not a finished ifeval_bench run (no DONE); run its mpo bench-llm command to the end\n")
@@ -44,11 +44,11 @@ def main(argv=None) -> int:
         run_start = json.loads((run / "reference" / "ifeval.json").read_text())
         key = ([o.label for o in r.objectives], [s.name for s in r.settings], r.model)
         if first is None:
-            first, start, held = (r, key), run_start, run_held
+            first, first_key, start, held = r, key, run_start, run_held
         elif run_held != held or run_start["prompt_strict"] != start["prompt_strict"]:
             ap.exit(2, f"{run}: its held-out prompts or the start model's verdicts differ from {args.runs[0]}'s\n")
-        elif key != first[1]:
-            ap.exit(2, f"{run}: rows, settings or model differ from {args.runs[0]}'s: {key} against {first[1]}\n")
+        elif key != first_key:
+            ap.exit(2, f"{run}: rows, settings or model differ from {args.runs[0]}'s: {key} against {first_key}\n")
         for row in r.objectives:
             for s in r.settings:
                 for k in range(r.seeds):
@@ -60,7 +60,7 @@ def main(argv=None) -> int:
                         ap.exit(2, f"{cell}: training seed {seed} of {row.label} / {s.name} is already pooled\n")
                     trained[(row.label, s.name)].append(seed)
                     scored.setdefault((row.label, s.name), []).append(json.loads(cell.read_text()))
-    r = dataclasses.replace(first[0], name="pooled: " + ", ".join(Path(x).name for x in args.runs))
+    r = dataclasses.replace(first, name="pooled: " + ", ".join(Path(x).name for x in args.runs))
     text = ifeval_markdown(r, ifeval_table(r, start, scored))
     seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in trained.items())
     text += f"\nPooled cells: {seeds}.\n"
