@@ -140,6 +140,47 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     return folder.path
 
 
+def compare_recipe(recipe: DiscoverRecipe, objective_file, source: str | None = None) -> dict:
+    """The bench recipe (as data) of ``mpo discover RECIPE --compare FILE``: step 4 alone for an
+    objective file found before, the baselines at their written values, into
+    ``<output_dir>-compare-<file stem>``. A recipe without a comparison, one asking for the baselines'
+    tuning (which runs inside a whole discovery) and a missing or damaged file stop here."""
+    from mpo.errors import ConfigError
+    from mpo.objective_file import load_objective
+
+    r = resolved(recipe, source)
+    if r.comparison is None:
+        raise ConfigError(f"{source}: comparison: --compare needs the recipe's comparison block (baselines, "
+                          f"settings, agents); add one or use a recipe that has it")
+    if r.comparison.tuning is not None:
+        raise ConfigError(f"{source}: comparison.tuning: the baselines' tuning runs inside a whole discovery; "
+                          f"--compare trains them as written: pass comparison.tuning=null, or run mpo discover "
+                          f"without --compare")
+    path = Path(objective_file).resolve()
+    load_objective(path)
+    return comparison_recipe(r, str(path), f"{r.output_dir}-compare-{path.stem}")
+
+
+def compare(recipe: DiscoverRecipe | str | os.PathLike, objective_file, overrides=(), source: str | None = None) -> Path:
+    """``mpo discover RECIPE --compare FILE``: an objective file found before (a shipped
+    ``recipes/discover/found/`` one, or another run's ``objective.json``) retrained with the comparison's
+    fresh seeds beside the recipe's baselines, as one bench run, and the verdict printed. Returns the
+    bench run folder; an interrupted comparison resumes from its finished cells."""
+    from .recipe import recipe_from_dict
+    from .runner import run as bench_run
+
+    if not isinstance(recipe, DiscoverRecipe):
+        source = source or str(recipe)
+        recipe = load_recipe(recipe, overrides)
+    r = resolved(recipe, source)
+    bench = compare_recipe(r, objective_file, source)
+    what = f"{source}: comparison of {bench['objectives'][-1]['file']}"
+    bench_dir = bench_run(recipe_from_dict(bench, what), source=what)
+    results = json.loads((bench_dir / "results.json").read_text())
+    print(judge(results, r.setting.name, discovered_label(r))["text"])
+    return bench_dir
+
+
 def tune_baselines(r: DiscoverRecipe, folder: RunFolder, source, writer: bool = True) -> dict:
     """``comparison.tuning``: one coefficient search per baseline row and tuned setting, each a
     discovery run of its own (resumable, under ``tuning/``); returns and writes ``tuning.json``:

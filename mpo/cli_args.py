@@ -20,14 +20,16 @@ def add_recipe_arguments(parser, what: str, example: str, nothing: str = "run no
     parser.add_argument("--dry-run", action="store_true", help=f"validate and print the resolved recipe, {nothing}")
 
 
-def _named(ref: str) -> Callable:
+def _named(ref: str | Callable) -> Callable:
+    if callable(ref):
+        return ref
     module, attr = ref.split(":")
     return getattr(importlib.import_module(module), attr)
 
 
-def recipe_command(load: str, resolve: str, run: str, outputs: str = "", before_run: Callable | None = None):
+def recipe_command(load: str, resolve: str | Callable, run: str | Callable, outputs: str = "", before_run: Callable | None = None):
     """``cmd(args)`` for a recipe command. ``load``, ``resolve`` and ``run`` name functions as
-    ``"module:function"``, imported when the command runs (so ``mpo --help`` stays light):
+    ``"module:function"`` (or are the functions), imported when the command runs (so ``mpo --help`` stays light):
     ``load(path, overrides)`` validates before anything heavy loads; ``--dry-run`` prints
     ``resolve(recipe, source)``; otherwise ``before_run(args)``, then ``run(recipe, source=path)``
     returns the run folder, whose ``table.md`` (if any) is printed with the folder (by the main

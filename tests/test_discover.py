@@ -254,6 +254,29 @@ def test_toy_search_writes_a_complete_run_folder(toy_run):
 
 
 @pytest.mark.slow
+def test_compare_alone_reproduces_the_discoverys_own_comparison(toy_run, tmp_path, capsys):
+    """``mpo discover RECIPE --compare FILE`` runs step 4 alone on an objective file found before: the
+    same rows, seeds and datasets, so the same cells as the discovery's comparison, bit for bit."""
+    from mpo.cli import main
+
+    out = tmp_path / "again"
+    args = ["discover", str(TOY), f"output_dir={out}", f"dataset.cache_dir={toy_run.parent / 'cache'}"]
+    compare = ["--compare", str(toy_run / "objective.json")]
+    assert main([*args, *compare]) == 0
+    printed = capsys.readouterr().out
+    assert "On noisy-0.3: discovered on noisy-0.3" in printed and "run folder:" in printed
+    bench = tmp_path / "again-compare-objective"
+    assert (bench / "DONE").exists()
+    mine = json.loads((bench / "results.json").read_text())["cells"]
+    theirs = json.loads((toy_run / "comparison" / "results.json").read_text())["cells"]
+    key = lambda c: (c["objective"], c["setting"])  # noqa: E731
+    assert {key(c): (c["mean"], c["se"]) for c in mine} == {key(c): (c["mean"], c["se"]) for c in theirs}
+    # the baselines' tuning belongs to a whole discovery: refused with the key and the fix
+    assert main([*args, "comparison.tuning={generations: 1}", *compare, "--dry-run"]) == 2
+    assert "comparison.tuning=null" in capsys.readouterr().err
+
+
+@pytest.mark.slow
 def test_baselines_tuned_with_a_stated_budget_before_the_comparison(toy_run, tmp_path):
     """comparison.tuning: DPO's beta is searched like the found objective (population x generations
     runs, its own seed and run folder), SFT has nothing to tune; the comparison trains the tuned beta
