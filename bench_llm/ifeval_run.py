@@ -42,7 +42,7 @@ from mpo.statistics import mean_se
 from .build import outputs, write_jsonl
 from .ifeval_build import build, model_identity, setting_rows
 from .ifeval_recipe import IFEvalBenchRecipe, resolved
-from .run import _quiet_libraries, _slug, train_cell
+from .run import _quiet_libraries, _slug, cell_dir, train_cell
 
 ACCURACIES = ("prompt_level_strict", "instruction_level_strict", "prompt_level_loose", "instruction_level_loose")
 
@@ -98,7 +98,7 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
     bar = tqdm(cells, desc="bench-llm cells", unit="cell", dynamic_ncols=True)
     for row, s, k in bar:
         bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
-        cell = folder.path / "cells" / _slug(row.label) / s.name / f"seed-{k}"
+        cell = cell_dir(folder.path, row.label, s.name, k)
         data = shared.get((row.label, s.name), data_paths[s.name])
         t, failure = run_cell(r, row, s, k, cell, data, held, greedy, reference, prompts_file)
         if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on

@@ -49,6 +49,11 @@ def _slug(label: str) -> str:
     return label_folder(label).lower()
 
 
+def cell_dir(run: Path, label: str, setting: str, k: int) -> Path:
+    """Where a bench run keeps the cell of one row, setting and seed index: cells/<row>/<setting>/seed-<k>."""
+    return Path(run) / "cells" / _slug(label) / setting / f"seed-{k}"
+
+
 def _quiet_libraries() -> None:
     import datasets
     import transformers
@@ -115,7 +120,7 @@ def run(recipe: LLMBenchRecipe, source: str | None = None) -> Path:
     bar = tqdm(cells, desc="bench-llm cells", unit="cell", dynamic_ncols=True)
     for row, s, k in bar:
         bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
-        cell = folder.path / "cells" / _slug(row.label) / s.name / f"seed-{k}"
+        cell = cell_dir(folder.path, row.label, s.name, k)
         t, failure = run_cell(r, row, s, k, cell, built.start_model, data_paths[s.name], held_out, reference)
         if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
             failed.append({"cell": str(cell.relative_to(folder.path)), "objective": row.label, "setting": s.name,

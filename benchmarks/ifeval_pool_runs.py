@@ -29,7 +29,7 @@ def main(argv=None) -> int:
 
     from bench_llm.ifeval_recipe import load_recipe
     from bench_llm.ifeval_run import ifeval_markdown, ifeval_table
-    from bench_llm.run import _slug
+    from bench_llm.run import cell_dir
     from mpo.errors import MPOError
 
     first, first_key, start, held, scored, trained = None, None, None, None, {}, {}
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
         for row in r.objectives:
             for s in r.settings:
                 for k in range(r.seeds):
-                    cell = run / "cells" / _slug(row.label) / s.name / f"seed-{k}" / "ifeval.json"
+                    cell = cell_dir(run, row.label, s.name, k) / "ifeval.json"
                     if not cell.exists():  # a diverged cell: the run's own table leaves it out too
                         continue
                     seed = r.seed + k
