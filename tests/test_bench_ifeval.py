@@ -219,6 +219,44 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
     stamp = (out / "ifeval.md").stat().st_mtime_ns
     assert main(args) == 0  # finished: returns at once, nothing rewritten
     assert (out / "ifeval.md").stat().st_mtime_ns == stamp
+    _pooling_checks(out, tmp_path, capsys)
+
+
+def _pooling_checks(out: Path, tmp_path: Path, capsys):
+    """benchmarks/ifeval_pool_runs.py on the chain's run and a copy of it relabelled as training seed 1:
+    two seeds per cell, the same start row; the same seed twice, an unfinished run and other prompts
+    are refused (exit 2) with the run named."""
+    import importlib.util
+    import shutil
+
+    spec = importlib.util.spec_from_file_location("ifeval_pool_runs", ROOT / "benchmarks" / "ifeval_pool_runs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    pool = module.main
+
+    other = tmp_path / "seed1"
+    shutil.copytree(out, other)
+    recipe = other / "resolved_recipe.yaml"
+    assert "\nseed: 0\n" in recipe.read_text()
+    recipe.write_text(recipe.read_text().replace("\nseed: 0\n", "\nseed: 1\n"))
+    capsys.readouterr()
+    assert pool([str(out), str(other), "--out", str(tmp_path / "pooled.md")]) == 0
+    pooled = (tmp_path / "pooled.md").read_text()
+    assert "SFT / base: training seeds [0, 1]" in pooled and "DPO / base: training seeds [0, 1]" in pooled
+    assert pooled.splitlines()[0] == capsys.readouterr().out.splitlines()[0] and "*start model*" in pooled
+    with pytest.raises(SystemExit) as e:
+        pool([str(out), str(out)])
+    assert e.value.code == 2 and "training seed 0 of SFT / base is already pooled" in capsys.readouterr().err
+    (other / "DONE").unlink()
+    with pytest.raises(SystemExit) as e:
+        pool([str(out), str(other)])
+    assert e.value.code == 2 and f"{other}: not a finished ifeval_bench run" in capsys.readouterr().err
+    (other / "DONE").touch()
+    prompts = json.loads((other / "prompts.json").read_text())
+    (other / "prompts.json").write_text(json.dumps(prompts[1:]))
+    with pytest.raises(SystemExit) as e:
+        pool([str(out), str(other)])
+    assert e.value.code == 2 and "held-out prompts or the start model's verdicts differ" in capsys.readouterr().err
 
 
 def test_a_corrected_chosen_answer_is_kept_only_if_the_checkers_accept_it():
