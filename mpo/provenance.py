@@ -43,21 +43,51 @@ NUMERIC_ENV = ("XLA_FLAGS", "PJRT_NPROC", "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE
 
 
 def machine() -> dict:
-    """Platform, processor, CPU count, C library, the CPU features numerics depend on, and the
-    environment variables that change floating-point results."""
-    flags = []
+    """Platform, processor, CPU count, C library, the CPU's model and cache sizes, the CPU features
+    numerics depend on, and the environment variables that change floating-point results. The model
+    and caches are there because two hosts with the same features can still train different bits
+    (docs/bench.md, "Reproducibility"): a table's machine should be traceable to the chip."""
+    info = _cpuinfo()
+    have = set(info.get("flags", "").split())
+    return {"platform": platform.platform(), "processor": platform.machine(),
+            "cpus": os.cpu_count(), "libc": "-".join(platform.libc_ver()) or None,
+            "cpu_model": info.get("model name"), "cpu_family_model": _family_model(info),
+            "cpu_caches": _caches(), "cpu_flags": [x for x in ("avx2", "fma", "avx512f") if x in have],
+            "env": {k: os.environ[k] for k in NUMERIC_ENV if k in os.environ}}
+
+
+def _cpuinfo() -> dict[str, str]:
+    """The first processor's fields of /proc/cpuinfo (empty where there is none)."""
+    out: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
-                if line.startswith("flags"):
-                    have = set(line.split(":", 1)[1].split())
-                    flags = [x for x in ("avx2", "fma", "avx512f") if x in have]
+                if not line.strip():
                     break
+                key, _, value = line.partition(":")
+                out[key.strip()] = value.strip()
     except OSError:
         pass
-    return {"platform": platform.platform(), "processor": platform.machine(), "cpus": os.cpu_count(),
-            "libc": "-".join(platform.libc_ver()) or None, "cpu_flags": flags,
-            "env": {k: os.environ[k] for k in NUMERIC_ENV if k in os.environ}}
+    return out
+
+
+def _family_model(info: dict[str, str]) -> str | None:
+    """``family/model/stepping`` (e.g. 6/106/6: an Ice Lake server), which the model name may not say."""
+    parts = [info.get(k) for k in ("cpu family", "model", "stepping")]
+    return "/".join(parts) if all(parts) else None
+
+
+def _caches() -> dict[str, str]:
+    """The first CPU's caches by level and type (``L1d``, ``L1i``, ``L2``, ``L3``: size as the kernel
+    writes it, e.g. ``1280K``); BLAS and Eigen choose their blocking from these."""
+    out = {}
+    for d in sorted(Path("/sys/devices/system/cpu/cpu0/cache").glob("index*")):
+        try:
+            level, kind, size = ((d / n).read_text().strip() for n in ("level", "type", "size"))
+        except OSError:
+            continue
+        out[f"L{level}" + {"Data": "d", "Instruction": "i"}.get(kind, "")] = size
+    return out
 
 
 def run_info(**extra: Any) -> dict:
