@@ -448,7 +448,11 @@ def plot_landscape(objectives: dict, logps: np.ndarray, path) -> Path:
 def judge(results: dict, setting: str, label: str) -> dict:
     """Does ``label`` beat the best other row on ``setting`` by more than two combined standard errors?"""
     cells = [c for c in results["cells"] if c["setting"] == setting]
-    mine = next(c for c in cells if c["objective"] == label)
+    mine = next((c for c in cells if c["objective"] == label), None)
+    if mine is None:  # its training diverged: the bench recorded it instead of a return
+        why = next((d["reason"] for d in results.get("diverged", ()) if (d["objective"], d["setting"]) == (label, setting)), "")
+        return {"text": f"On {setting}: {label} diverged in training, so it beats nothing: {why[:300]}",
+                "beats_best_baseline": False, "diverged": True}
     others = [c for c in cells if c["objective"] != label]
     if not others:
         return {"text": f"No baseline on {setting} to compare with.", "beats_best_baseline": None}

@@ -39,8 +39,9 @@ def best_marks(cells: dict, settings: list, objectives: list) -> set:
 
 
 def table_markdown(task: str, settings: list, objectives: list, results: list, agents: dict,
-                   episodes: int) -> str:
+                   episodes: int, diverged: list = ()) -> str:
     cells = {(c["objective"], c["setting"]): c for c in results}
+    failed = {(d["objective"], d["setting"]) for d in diverged}
     marks = best_marks(cells, settings, objectives)
     n_agents = {c["n_agents"] for c in results}
     lines = [f"| objective | {' | '.join(settings)} |", "| --- |" + " --- |" * len(settings)]
@@ -49,7 +50,7 @@ def table_markdown(task: str, settings: list, objectives: list, results: list, a
         for s in settings:
             c = cells.get((o, s))
             if c is None:
-                row.append("")
+                row.append("diverged" if (o, s) in failed else "")
                 continue
             text = _fmt(c["mean"], c["se"])
             row.append(f"**{text}**" if (o, s) in marks else text)
@@ -62,6 +63,9 @@ def table_markdown(task: str, settings: list, objectives: list, results: list, a
     note = (f"\nReturn on `{task}`: mean ± standard error over {'/'.join(map(str, sorted(n_agents)))} agents of each "
             f"agent's mean over {episodes} episodes (the dataset agents: over episodes). Bold: the best of each "
             f"column and any whose interval overlaps it.\n")
+    if diverged:  # a result of the objective, as in bench_llm's tables
+        note += "\nDiverged cells (not in the table):\n" + "".join(
+            f"- {d['objective']}, {d['setting']}: {d['reason'][:300]} ({d['cell']})\n" for d in diverged)
     return "\n".join(lines) + "\n" + note
 
 
@@ -119,11 +123,11 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     return save(fig, path)
 
 
-def write_report(run_dir, r, results: list, agents: dict) -> None:
+def write_report(run_dir, r, results: list, agents: dict, diverged: list = ()) -> None:
     run_dir = Path(run_dir)
     settings = [s.name for s in r.settings]
     objectives = [o.label for o in r.objectives]
-    md = table_markdown(r.task, settings, objectives, results, agents, r.evaluation.episodes)
+    md = table_markdown(r.task, settings, objectives, results, agents, r.evaluation.episodes, diverged)
     write_text_atomic(run_dir / "table.md", f"# {r.name}: {r.description or r.task}\n\n{md}")
     write_text_atomic(run_dir / "table.csv", table_csv(results))
     write_text_atomic(run_dir / "results.csv", per_agent_csv(results))

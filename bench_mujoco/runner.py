@@ -11,14 +11,18 @@ Run folder (``output_dir``):
     datasets.json               each setting's dataset folder (in the cache), label file and statistics
     agents.json                 the two dataset agents' returns on the same evaluation starts
     cells/<setting>/<objective>/  params.safetensors (stacked agents), metrics.json (training curves per
-                                agent and epoch), returns.json (per agent and episode), DONE
+                                agent and epoch), returns.json (per agent and episode), DONE; or FAILED
+                                when an agent's loss or gradient was not finite (where, and why)
     results.json, results.csv   per cell and per agent; timings, agents trained per minute
     table.md, table.csv         Table-1 layout: rows objectives, columns settings, mean +- SE over agents
     plot.png                    the same as bars with standard errors, the two agents as lines
     DONE                        written last (``mpo.run_folder``: the one DONE format, JSON)
 
 Running the same recipe again resumes: finished cells (with DONE) are read back, not retrained. A
-folder holding a different recipe is refused, naming the first differences.
+folder holding a different recipe is refused, naming the first differences. A cell whose training
+diverges (a non-finite loss or gradient in any agent: LPO's unbounded margin on trajectory pairs) is a
+result of the bench, as in ``bench_llm``: recorded (the cell's FAILED, ``results.json``'s ``diverged``),
+marked in the table with its reason below it, not retrained on a rerun; the other cells go on.
 """
 
 from __future__ import annotations
@@ -33,7 +37,7 @@ import numpy as np
 
 from mpo.errors import ConfigError
 from mpo.recipe import load, start_run
-from mpo.run_folder import atomic_path, is_done, mark_done, write_json_atomic
+from mpo.run_folder import atomic_path, is_done, mark_done, mark_failed, read_failed, write_json_atomic
 from mpo.statistics import mean_se
 
 from .recipe import BenchRecipe, objective_folder, resolved
@@ -134,13 +138,17 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     program = offline.one_program(st.objective for c in cells for st in c.stages)
     shared = SharedStages({SharedStages.key(c.setting.name, c.stages[0]) for c in cells if len(c.stages) > 1} - {None})
     bar = tqdm(total=len(cells), unit="cell", desc=f"bench {r.name}", mininterval=1)
-    results = []
+    results, diverged = [], []
     trained_agents = 0
     for s, i, spec, plan, _ in cells:
         cdir = run_dir / "cells" / s.name / objective_folder(spec.label)
         bar.set_postfix_str(f"{s.name} / {spec.label}")
         if is_done(cdir):
             results.append(json.loads((cdir / "returns.json").read_text()))
+            bar.update(1)
+            continue
+        if read_failed(cdir) is not None:  # diverged in an earlier session: a result, not retrained
+            diverged.append(_diverged_row(run_dir, cdir, s.name, spec.label, read_failed(cdir)["reason"]))
             bar.update(1)
             continue
         t0 = time.time()
@@ -170,6 +178,13 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
                     progress_fn=lambda n: ebar.update(stages[0].epochs + n - ebar.n),
                     where=f"{source or r.name}: cell {s.name} / {spec.label}")
                 metrics["stages"].insert(0, {**start["history"], "shared_with": start["cell"]})
+        except offline.NonFiniteLoss as e:
+            cdir.mkdir(parents=True, exist_ok=True)
+            mark_failed(cdir, str(e), train_s=round(time.time() - t0, 2))
+            diverged.append(_diverged_row(run_dir, cdir, s.name, spec.label, str(e)))
+            log.warning("%s / %s diverged (recorded; the other cells go on): %s", s.name, spec.label, e)
+            bar.update(1)
+            continue
         finally:
             ebar.close()
         dt_train = time.time() - t0
@@ -203,9 +218,10 @@ def run(recipe: BenchRecipe | str | os.PathLike, overrides=(), source: str | Non
     timing = {k: round(v, 2) for k, v in timing.items()}
     write_json_atomic(run_dir / "results.json", {"task": r.task, "settings": [s.name for s in settings],
                                                  "objectives": [o.label for o in r.objectives], "cells": results,
-                                                 "agents": agents, "timing_this_session": timing})
-    write_report(run_dir, r, results, agents)
-    folder.finish(cells=len(results), timing_this_session=timing)
+                                                 "diverged": diverged, "agents": agents,
+                                                 "timing_this_session": timing})
+    write_report(run_dir, r, results, agents, diverged)
+    folder.finish(cells=len(results), diverged=len(diverged), timing_this_session=timing)
     return run_dir
 
 
@@ -250,6 +266,10 @@ class SharedStages:
                                     "history": history, "cell": cell}
 
         return on_epoch
+
+
+def _diverged_row(run_dir: Path, cdir: Path, setting: str, objective: str, reason: str) -> dict:
+    return {"setting": setting, "objective": objective, "cell": str(cdir.relative_to(run_dir)), "reason": reason}
 
 
 def _episode_stats(returns: np.ndarray) -> dict:

@@ -194,6 +194,48 @@ def test_resume_trains_only_unfinished_cells(bench, monkeypatch):
     assert len(calls) == 1
 
 
+def test_a_diverged_cell_is_recorded_and_the_others_go_on(bench, monkeypatch):
+    """A cell whose training is not finite (LPO's unbounded margin does this on trajectory pairs) is a
+    result, as in bench_llm: FAILED with the reason, "diverged" in the table and its reason below it,
+    results.json's ``diverged``; the run finishes, and a rerun reads the failure back instead of training."""
+    from bench_mujoco import offline
+
+    real = offline.train_agents
+    calls = []
+
+    def diverging(*a, **k):
+        calls.append(k["where"])
+        if k["where"].endswith("cell noisy / DPO"):
+            raise offline.NonFiniteLoss(f"{k['where']}: stage 1 (dpo), epoch 0, agent 1, step 2: the loss or its "
+                                        "gradient is not finite (loss nan)")
+        return real(*a, **k)
+
+    monkeypatch.setattr(offline, "train_agents", diverging)
+    out = bench.root / "diverged"
+    args = ["bench", str(bench.path), f"output_dir={out}", "objectives=[{label: SFT, name: sft}, "
+            "{label: DPO, name: dpo, params: {beta: 0.1}}]", "settings=[{name: base, kind: base}, "
+            "{name: noisy, kind: noisy, flip: 0.3}]"]
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(args) == 0
+    assert (out / "DONE").exists() and not (out / "cells" / "noisy" / "DPO" / "DONE").exists()
+    failed = json.loads((out / "cells" / "noisy" / "DPO" / "FAILED").read_text())
+    assert "agent 1, step 2" in failed["reason"]
+    results = json.loads((out / "results.json").read_text())
+    assert [(c["setting"], c["objective"]) for c in results["cells"]] == [("base", "SFT"), ("base", "DPO"),
+                                                                          ("noisy", "SFT")]
+    assert results["diverged"] == [{"setting": "noisy", "objective": "DPO", "cell": "cells/noisy/DPO",
+                                    "reason": failed["reason"]}]
+    table = (out / "table.md").read_text()
+    assert "| DPO | " in table and " | diverged |" in table
+    assert "Diverged cells (not in the table):\n- DPO, noisy: " in table and "(cells/noisy/DPO)" in table
+    n = len(calls)
+    (out / "DONE").unlink()
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(args) == 0
+    assert len(calls) == n  # nothing trained again: the finished cells and the failure are read back
+    assert json.loads((out / "results.json").read_text())["diverged"] == results["diverged"]
+
+
 def test_dpo_starts_from_the_sft_cells_first_epochs_exactly(bench):
     """DPO's SFT epoch is the SFT cell's first epoch (same start, seed, data): it is not trained twice,
     and retraining the DPO cell alone (the SFT cell read back, so nothing to share) gives the same agents."""

@@ -511,3 +511,19 @@ def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is
     assert 0.90 <= covered / 400 <= 0.99
     assert rejected / 400 <= 0.09
     assert np.median(widths) > 0.2  # 6 directions x 3 repeats cannot resolve a small SNR
+
+
+def test_judge_needs_more_than_two_combined_standard_errors_and_a_diverged_row_beats_nothing():
+    from bench_mujoco.discover import judge
+
+    cells = [{"setting": "noisy", "objective": "SFT", "mean": 1000.0, "se": 30.0, "n_agents": 16},
+             {"setting": "noisy", "objective": "found", "mean": 1100.0, "se": 40.0, "n_agents": 16},
+             {"setting": "base", "objective": "DPO", "mean": 5000.0, "se": 1.0, "n_agents": 16}]
+    v = judge({"cells": cells}, "noisy", "found")  # +100 against 2 x hypot(30, 40) = 100: not more
+    assert v["beats_best_baseline"] is False and v["best_baseline"] == "SFT" and v["two_se"] == pytest.approx(100.0)
+    cells[1]["mean"] = 1100.5
+    assert judge({"cells": cells}, "noisy", "found")["beats_best_baseline"] is True
+    gone = {"cells": [cells[0]], "diverged": [{"setting": "noisy", "objective": "found", "cell": "cells/noisy/found",
+                                               "reason": "agent 3: the loss or its gradient is not finite"}]}
+    v = judge(gone, "noisy", "found")
+    assert v["beats_best_baseline"] is False and v["diverged"] and "agent 3" in v["text"]
