@@ -1,6 +1,6 @@
 """What the shipped model's Q4_1 quantisation costs, estimated without the unquantised weights.
 
-    python benchmarks/q4_roundtrip_cost.py [--seeds 3 --texts 40 --ifeval 100]
+    python benchmarks/q4_roundtrip_cost.py [--seeds 3 --texts 40 --ifeval 100 --recipe recipes/bench_llm/ifeval_quick.yaml]
 
 The wheel holds SmolLM2-135M-Instruct quantised (every linear layer Q4_1: blocks of 32 weights along
 a row stored as min + k * d, k in 0..15; the tied embedding Q8_0: k * d, k in -127..127). The original
@@ -11,8 +11,9 @@ step d per block, read from W). The script adds that noise (``--seeds`` draws) a
 
 - the log-likelihood per token of a fixed text set the model did not write (``--texts`` paragraphs of
   this project's docs/, up to 256 tokens each), mean and standard error of the paired difference;
-- with ``--ifeval N``: IFEval's prompt-level strict accuracy on the bench's first N held-out prompts
-  (greedy, 96 new tokens), paired by prompt.
+- with ``--ifeval N``: IFEval's prompt-level strict accuracy on the first N held-out prompts of the
+  verifiable-instruction bench recipe ``--recipe`` (the quick preset's by default, so N = 100 is its
+  start row's prompt set), greedy, 96 new tokens, paired by prompt.
 
 The differences estimate what the quantisation cost the original model (the same size, not the same
 sign for every quantity). Machine and timings are printed.
@@ -109,6 +110,8 @@ def main(argv=None) -> int:
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--texts", type=int, default=40)
     p.add_argument("--ifeval", type=int, default=0, help="held-out IFEval-kind prompts to score (0: none)")
+    p.add_argument("--recipe", default=str(ROOT / "recipes/bench_llm/ifeval_quick.yaml"),
+                   help="the ifeval_bench recipe whose held-out prompts --ifeval scores")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--json")
     args = p.parse_args(argv)
@@ -125,9 +128,10 @@ def main(argv=None) -> int:
     paragraphs = texts(args.texts)
     held = []
     if args.ifeval:
-        from bench_llm.ifeval_task import make_split
+        from bench_llm.ifeval_build import make_prompts
+        from bench_llm.ifeval_recipe import load_recipe
 
-        held = make_split(300, 150, seed=0)["held_out"][:args.ifeval]
+        held = make_prompts(load_recipe(args.recipe))["held_out"][:args.ifeval]
 
     def fresh():
         return AutoModelForCausalLM.from_pretrained(folder, dtype=torch.float32).eval()
@@ -140,6 +144,7 @@ def main(argv=None) -> int:
                       f"{torch.get_num_threads()} threads",
            "model": provenance(args.model) or args.model, "texts": len(paragraphs), "commit": git_commit(),
            "nll_per_token": statistics.fmean(base_nll), "ifeval_prompts": len(held),
+           "ifeval_recipe": args.recipe if held else None,
            "ifeval_prompt_strict": 100 * statistics.fmean(base_if) if held else None, "draws": []}
     for s in range(args.seeds):
         m = fresh()
