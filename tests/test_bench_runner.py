@@ -308,3 +308,44 @@ def test_best_marks_bold_the_best_and_those_that_overlap_it():
     assert marks == {("A", "s"), ("B", "s"), ("C", "t")}
     cells[("D", "s")]["se"] = 1.0  # 95 >= 95 now touches the best's interval
     assert ("D", "s") in best_marks(cells, ["s"], ["A", "B", "C", "D"])
+
+
+def test_runs_at_other_seeds_pool_into_one_table(bench, tmp_path, capsys):
+    """benchmarks/bench_pool_seeds.py: the tiny bench again at seed 3, pooled with the module's run: every
+    cell's agents together (2 + 2), a verdict on the pooled cells; the same seed twice, a run that is not
+    finished and a recipe that differs in more than its seed are refused (exit 2, the run named)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_pool_seeds", Path(__file__).resolve().parents[1]
+                                                  / "benchmarks" / "bench_pool_seeds.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    other = bench.root / "seed3"
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["bench", str(bench.path), "seed=3", f"output_dir={other}"]) == 0
+    capsys.readouterr()
+    assert module.main([str(bench.run), str(other), "--discovered", "ORPO", "--setting", "noisy",
+                        "--out", str(tmp_path / "pooled.md")]) == 0
+    text = (tmp_path / "pooled.md").read_text()
+    assert "over 4 agents" in text and "Pooled seeds: 2, 3" in text and "On noisy: ORPO " in text
+    a = json.loads((bench.run / "results.json").read_text())["cells"]
+    b = json.loads((other / "results.json").read_text())["cells"]
+    x, y = (next(c for c in cs if (c["setting"], c["objective"]) == ("mixed", "DPO")) for cs in (a, b))
+    mean = float(np.mean(x["per_agent"] + y["per_agent"]))
+    assert f"{mean:.0f} ± " in text.split("| DPO |")[1].splitlines()[0]
+    for runs, message in (([bench.run, bench.run], "seed 2 is already pooled"),):
+        with pytest.raises(SystemExit) as e:
+            module.main(list(map(str, runs)))
+        assert e.value.code == 2 and message in capsys.readouterr().err
+    changed = tmp_path / "changed"
+    shutil.copytree(other, changed)
+    recipe = yaml.safe_load((changed / "resolved_recipe.yaml").read_text())
+    recipe["training"]["epochs"] += 1
+    (changed / "resolved_recipe.yaml").write_text(yaml.safe_dump(recipe, sort_keys=False))
+    with pytest.raises(SystemExit) as e:
+        module.main([str(bench.run), str(changed)])
+    assert e.value.code == 2 and f"{changed}: its recipe differs" in capsys.readouterr().err
+    (changed / "DONE").unlink()
+    with pytest.raises(SystemExit) as e:
+        module.main([str(bench.run), str(changed)])
+    assert e.value.code == 2 and f"{changed}: not a finished" in capsys.readouterr().err
