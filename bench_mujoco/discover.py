@@ -446,23 +446,25 @@ def plot_landscape(objectives: dict, logps: np.ndarray, path) -> Path:
 
 
 def judge(results: dict, setting: str, label: str) -> dict:
-    """Does ``label`` beat the best other row on ``setting`` by more than two combined standard errors?"""
+    """Does ``label`` beat the best other row on ``setting`` by more than two combined standard errors
+    (the thesis's finding on the setting searched), or fall below it by more (the goal's other half)?"""
     cells = [c for c in results["cells"] if c["setting"] == setting]
     mine = next((c for c in cells if c["objective"] == label), None)
     if mine is None:  # its training diverged: the bench recorded it instead of a return
         why = next((d["reason"] for d in results.get("diverged", ()) if (d["objective"], d["setting"]) == (label, setting)), "")
         return {"text": f"On {setting}: {label} diverged in training, so it beats nothing: {why[:300]}",
-                "beats_best_baseline": False, "diverged": True}
+                "beats_best_baseline": False, "worse_than_best_baseline": True, "diverged": True}
     others = [c for c in cells if c["objective"] != label]
     if not others:
         return {"text": f"No baseline on {setting} to compare with.", "beats_best_baseline": None}
     best = max(others, key=lambda c: c["mean"])
     se = float(np.hypot(mine["se"] or 0.0, best["se"] or 0.0))
     margin = mine["mean"] - best["mean"]
-    wins = bool(margin > 2 * se)
+    wins, worse = bool(margin > 2 * se), bool(margin < -2 * se)
+    reading = ("above it by more than" if wins else "below it by more than" if worse else "within")
     text = (f"On {setting}: {label} {mine['mean']:.0f} ± {mine['se'] or 0:.0f} against the best baseline, "
             f"{best['objective']}, {best['mean']:.0f} ± {best['se'] or 0:.0f} (over {mine['n_agents']} fresh agents each): "
-            f"a difference of {margin:+.0f}, {'more' if wins else 'not more'} than two combined standard errors "
-            f"({2 * se:.0f}).")
-    return {"text": text, "beats_best_baseline": wins, "margin": margin, "two_se": 2 * se, "best_baseline": best["objective"],
+            f"a difference of {margin:+.0f}, {reading} two combined standard errors ({2 * se:.0f}).")
+    return {"text": text, "beats_best_baseline": wins, "worse_than_best_baseline": worse, "margin": margin,
+            "two_se": 2 * se, "best_baseline": best["objective"],
             "discovered": {"mean": mine["mean"], "se": mine["se"]}, "baseline": {"mean": best["mean"], "se": best["se"]}}

@@ -521,8 +521,13 @@ def test_judge_needs_more_than_two_combined_standard_errors_and_a_diverged_row_b
              {"setting": "base", "objective": "DPO", "mean": 5000.0, "se": 1.0, "n_agents": 16}]
     v = judge({"cells": cells}, "noisy", "found")  # +100 against 2 x hypot(30, 40) = 100: not more
     assert v["beats_best_baseline"] is False and v["best_baseline"] == "SFT" and v["two_se"] == pytest.approx(100.0)
+    assert "within two combined standard errors (100)" in v["text"] and not v["worse_than_best_baseline"]
     cells[1]["mean"] = 1100.5
-    assert judge({"cells": cells}, "noisy", "found")["beats_best_baseline"] is True
+    v = judge({"cells": cells}, "noisy", "found")
+    assert v["beats_best_baseline"] is True and "above it by more than two" in v["text"]
+    cells[1]["mean"] = 899.5
+    v = judge({"cells": cells}, "noisy", "found")
+    assert v["worse_than_best_baseline"] is True and "-100, below it by more than two" in v["text"]
     gone = {"cells": [cells[0]], "diverged": [{"setting": "noisy", "objective": "found", "cell": "cells/noisy/found",
                                                "reason": "agent 3: the loss or its gradient is not finite"}]}
     v = judge(gone, "noisy", "found")
