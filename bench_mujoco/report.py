@@ -89,8 +89,10 @@ def per_agent_csv(results: list) -> str:
     return buf.getvalue()
 
 
-def plot(path: Path, task: str, settings: list, objectives: list, results: list, agents: dict) -> Path | None:
-    """Grouped bars (objectives within each setting) with standard errors; the agents as lines."""
+def plot(path: Path, task: str, settings: list, objectives: list, results: list, agents: dict,
+         diverged: list = ()) -> Path | None:
+    """Grouped bars (objectives within each setting) with standard errors; the agents as lines; a
+    diverged cell written where its bar would be."""
     import numpy as np
 
     from mpo.plots import pyplot, save
@@ -104,18 +106,33 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     width = 0.8 / max(1, len(objectives))
     x = np.arange(len(settings))
     cmap = plt.get_cmap("tab20" if len(objectives) > 10 else "tab10")
+    bars = []
     for j, o in enumerate(objectives):
         means = [cells[(o, s)]["mean"] if (o, s) in cells else np.nan for s in settings]
         ses = [(cells[(o, s)]["se"] or 0.0) if (o, s) in cells else 0.0 for s in settings]
         ax.bar(x - 0.4 + width * (j + 0.5), means, width, yerr=ses, capsize=2, label=o, color=cmap(j))
+        bars += [(x[i] - 0.4 + width * (j + 0.5), m) for i, m in enumerate(means) if np.isfinite(m)]
+        for i, s in enumerate(settings):
+            if any((d["objective"], d["setting"]) == (o, s) for d in diverged):
+                ax.text(x[i] - 0.4 + width * (j + 0.5), 0.0, " diverged", rotation=90, ha="center", va="bottom",
+                        fontsize=6, color=cmap(j))
     names = AGENT_NAMES.get(task, {"good": "good agent", "bad": "bad agent"})
     for key, style in (("good", "--"), ("bad", ":")):
         if key in agents:
             ax.axhline(agents[key]["mean"], color="k", ls=style, lw=1, label=f"{names[key]} ({agents[key]['mean']:.0f})")
     tops = [agents[k]["mean"] for k in ("good", "bad") if k in agents]
-    if tops:  # room above the agents' lines
+    ref = tops or ([float(np.median([m for _, m in bars]))] if bars else [])
+    if ref:
+        # a diverging row (LPO at thousands below zero) would flatten every other bar: cut the axis at
+        # twice the agents' gap (or the median bar's size) below the lower agent (the median bar), and
+        # write the cut bars' means at the cut
+        floor = min(0.0, min(ref) - 2 * max(max(ref) - min(ref), abs(max(ref)), 1.0))
+        cut = [(bx, m) for bx, m in bars if m < floor]
         lo, hi = ax.get_ylim()
-        ax.set_ylim(lo, max(hi, max(tops) + 0.06 * (max(tops) - lo)))
+        lo = floor if cut else lo
+        ax.set_ylim(lo, max(hi, max(ref) + 0.06 * (max(ref) - lo)))  # room above the agents' lines
+        for bx, m in cut:
+            ax.text(bx, floor, f" {m:.0f} (cut)", rotation=90, ha="center", va="bottom", fontsize=6)
     ax.set_xticks(x, settings)
     ax.set_ylabel(f"return on {task}")
     ax.set_title(f"{task}: offline preference optimisation, mean ± SE over agents")
@@ -131,4 +148,4 @@ def write_report(run_dir, r, results: list, agents: dict, diverged: list = ()) -
     write_text_atomic(run_dir / "table.md", f"# {r.name}: {r.description or r.task}\n\n{md}")
     write_text_atomic(run_dir / "table.csv", table_csv(results))
     write_text_atomic(run_dir / "results.csv", per_agent_csv(results))
-    plot(run_dir / "plot.png", r.task, settings, objectives, results, agents)
+    plot(run_dir / "plot.png", r.task, settings, objectives, results, agents, diverged)

@@ -3,6 +3,7 @@ run again with ``comparison.seed=K``, say) into one table: each cell's agents fr
 mean ± SE over all of them, and, with ``--discovered LABEL``, the discovery's verdict on the pooled cells.
 
     python benchmarks/bench_pool_seeds.py RUN_SEED1 RUN_SEED3 [--discovered "discovered on noisy-0.3" --setting noisy-0.3]
+        [--out pooled.md --plot pooled.png]
 
 The runs must be finished (DONE), share everything but ``seed``, ``name`` and ``output_dir`` (the
 same task, datasets, rows, settings, training and evaluation), and have different seeds; otherwise exit 2
@@ -30,10 +31,11 @@ def main(argv=None) -> int:
     ap.add_argument("--discovered", metavar="LABEL", help="a row to judge against the best other row")
     ap.add_argument("--setting", help="the setting of --discovered's verdict (default: each setting)")
     ap.add_argument("--out", help="also write the table (markdown) here")
+    ap.add_argument("--plot", help="also draw the pooled cells as the bench's bar plot (PNG) here")
     args = ap.parse_args(argv)
 
     from bench_mujoco.discover import judge
-    from bench_mujoco.report import table_markdown
+    from bench_mujoco.report import plot, table_markdown
     from mpo.statistics import mean_se
 
     first, seeds, cells, diverged = None, [], {}, {}
@@ -74,6 +76,8 @@ def main(argv=None) -> int:
     print(text, end="")
     if args.out:
         Path(args.out).write_text(text)
+    if args.plot:
+        plot(Path(args.plot), first["task"], settings, objectives, pooled, {}, list(diverged.values()))
     return 0
 
 

@@ -228,6 +228,7 @@ def test_a_diverged_cell_is_recorded_and_the_others_go_on(bench, monkeypatch):
     table = (out / "table.md").read_text()
     assert "| DPO | " in table and " | diverged |" in table
     assert "Diverged cells (not in the table):\n- DPO, noisy: " in table and "(cells/noisy/DPO)" in table
+    assert (out / "plot.png").is_file()
     n = len(calls)
     (out / "DONE").unlink()
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
