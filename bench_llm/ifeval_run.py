@@ -201,11 +201,22 @@ def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path,
     return t, None
 
 
+def prompt_verdicts(docs: list[dict]) -> list[float]:
+    """Each held-out prompt's prompt-level strict verdict, averaged over the docs (a cell's seeds)."""
+    return [sum(float(d["prompt_strict"][i]) for d in docs) / len(docs) for i in range(len(docs[0]["prompt_strict"]))]
+
+
+def paired_difference(docs: list[dict], baseline: list[dict]) -> list[float]:
+    """Per held-out prompt, in points: the docs' verdict minus the baseline's (each averaged over its
+    seeds). Its mean ± SE over prompts is a paired comparison: the prompts' difficulty cancels."""
+    return [100 * (a - b) for a, b in zip(prompt_verdicts(docs), prompt_verdicts(baseline), strict=True)]
+
+
 def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
     """Per row and setting: each accuracy's mean over seeds (± SE over seeds; with one seed, the SE over
     prompts), and the gain in prompt-level strict accuracy over the start model, paired by prompt (each
     prompt's verdict averaged over seeds, minus the start model's; mean ± SE over prompts)."""
-    s0 = [float(x) for x in start["prompt_strict"]]
+    n_prompts = len(start["prompt_strict"])
     cells = {}
     for (label, setting), docs in scored.items():
         cell = {"seeds": len(docs)}
@@ -214,8 +225,7 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
             m, se = mean_se(vals)
             cell[acc] = {"mean": m, "se": se if se is not None else docs[0]["accuracies"][acc]["standard_error"],
                          "se_over": "seeds" if se is not None else "prompts"}
-        per_prompt = [sum(float(d["prompt_strict"][i]) for d in docs) / len(docs) for i in range(len(s0))]
-        diff = [100 * (a - b) for a, b in zip(per_prompt, s0)]
+        diff = paired_difference(docs, [start])
         m, se = mean_se(diff)
         unseen = [d for d, u in zip(diff, start["held_out_pair"]) if u]
         cell["gain"] = {"mean": m, "se": se, "n": len(diff),
@@ -223,7 +233,7 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
         cells.setdefault(label, {})[setting] = cell
     return {"start": start["accuracies"], "rows": [row.label for row in r.objectives],
             "settings": [s.name for s in r.settings], "cells": cells, "model": r.model,
-            "held_out_prompts": len(s0)}
+            "held_out_prompts": n_prompts}
 
 
 def _pm(m, se) -> str:

@@ -4,6 +4,11 @@ other training seeds, say) into one IFEval table, through the bench's own ``ifev
 model paired by prompt (each prompt's verdict averaged over the pooled seeds).
 
     python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_corrected runs/bench_llm/ifeval_quick_corrected_seed1
+    python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_corrected_six --against "TA-MPO (2)"
+
+``--against LABEL`` adds every other row's difference from that row, paired by prompt (prompt-level
+strict, points, mean ± SE over prompts): the comparison between two objectives, not each one's against
+the start model. One run is enough for it.
 
 Refused (exit 2): a run not finished, runs whose held-out prompts, start-model verdicts, rows, settings
 or model differ, or two runs that trained a cell with the same seed.
@@ -25,10 +30,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="ifeval_bench run folders (each with DONE)")
     ap.add_argument("--out", help="also write the table (markdown) here")
+    ap.add_argument("--against", metavar="LABEL", help="also each row's paired difference from this row")
     args = ap.parse_args(argv)
 
     from bench_llm.ifeval_recipe import load_recipe
-    from bench_llm.ifeval_run import ifeval_markdown, ifeval_table
+    from bench_llm.ifeval_run import ifeval_markdown, ifeval_table, paired_difference
+    from mpo.statistics import mean_se
     from bench_llm.run import cell_dir
     from mpo.errors import MPOError
 
@@ -64,6 +71,15 @@ def main(argv=None) -> int:
     text = ifeval_markdown(r, ifeval_table(r, start, scored))
     seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in trained.items())
     text += f"\nPooled cells: {seeds}.\n"
+    if args.against:
+        labels = list(dict.fromkeys(label for label, _ in scored))
+        if args.against not in labels:
+            ap.exit(2, f"--against {args.against!r}: no such row; the rows are {labels}\n")
+        text += f"\nPaired by prompt against {args.against} (prompt strict, points, mean ± SE over prompts):\n\n"
+        for (label, s), docs in scored.items():
+            if label != args.against and (args.against, s) in scored:
+                m, se = mean_se(paired_difference(docs, scored[(args.against, s)]))
+                text += f"- {label} / {s}: {m:+.1f} ± {se:.1f}\n"
     print(text, end="")
     if args.out:
         Path(args.out).write_text(text)

@@ -229,6 +229,8 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     import importlib.util
     import shutil
 
+    from bench_llm.run import cell_dir
+
     spec = importlib.util.spec_from_file_location("ifeval_pool_runs", ROOT / "benchmarks" / "ifeval_pool_runs.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
@@ -244,6 +246,16 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     pooled = (tmp_path / "pooled.md").read_text()
     assert "SFT / base: training seeds [0, 1]" in pooled and "DPO / base: training seeds [0, 1]" in pooled
     assert pooled.splitlines()[0] == capsys.readouterr().out.splitlines()[0] and "*start model*" in pooled
+    capsys.readouterr()
+    assert pool([str(out), "--against", "SFT"]) == 0  # one run: rows against each other, paired by prompt
+    lines = [x for x in capsys.readouterr().out.splitlines() if x.startswith("- DPO / base: ")]
+    dpo, sft = (json.loads((cell_dir(out, label, "base", 0) / "ifeval.json").read_text())["prompt_strict"]
+                for label in ("DPO", "SFT"))
+    want = 100 * (sum(dpo) - sum(sft)) / len(dpo)
+    assert len(lines) == 1 and lines[0].split(": ")[1].startswith(f"{want:+.1f} ± ")
+    with pytest.raises(SystemExit) as e:
+        pool([str(out), "--against", "CPO"])
+    assert e.value.code == 2 and "--against 'CPO': no such row" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
         pool([str(out), str(out)])
     assert e.value.code == 2 and "training seed 0 of SFT / base is already pooled" in capsys.readouterr().err
@@ -257,6 +269,17 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     with pytest.raises(SystemExit) as e:
         pool([str(out), str(other)])
     assert e.value.code == 2 and "held-out prompts or the start model's verdicts differ" in capsys.readouterr().err
+
+
+def test_paired_difference_is_per_prompt_verdicts_averaged_over_seeds():
+    from bench_llm.ifeval_run import paired_difference
+
+    a = [{"prompt_strict": [True, False, True]}, {"prompt_strict": [True, True, False]}]
+    b = [{"prompt_strict": [False, False, True]}]
+    assert paired_difference(a, b) == [100.0, 50.0, -50.0]
+    assert paired_difference(b, b) == [0.0, 0.0, 0.0]
+    with pytest.raises(ValueError):  # other held-out prompts: no silent truncation
+        paired_difference(a, [{"prompt_strict": [True]}])
 
 
 def test_a_corrected_chosen_answer_is_kept_only_if_the_checkers_accept_it():
