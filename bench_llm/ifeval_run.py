@@ -216,7 +216,6 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
     """Per row and setting: each accuracy's mean over seeds (± SE over seeds; with one seed, the SE over
     prompts), and the gain in prompt-level strict accuracy over the start model, paired by prompt (each
     prompt's verdict averaged over seeds, minus the start model's; mean ± SE over prompts)."""
-    n_prompts = len(start["prompt_strict"])
     cells = {}
     for (label, setting), docs in scored.items():
         cell = {"seeds": len(docs)}
@@ -233,7 +232,7 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
         cells.setdefault(label, {})[setting] = cell
     return {"start": start["accuracies"], "rows": [row.label for row in r.objectives],
             "settings": [s.name for s in r.settings], "cells": cells, "model": r.model,
-            "held_out_prompts": n_prompts}
+            "held_out_prompts": len(start["prompt_strict"])}
 
 
 def _pm(m, se) -> str:

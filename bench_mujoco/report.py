@@ -110,12 +110,12 @@ def plot(path: Path, task: str, settings: list, objectives: list, results: list,
     for j, o in enumerate(objectives):
         means = [cells[(o, s)]["mean"] if (o, s) in cells else np.nan for s in settings]
         ses = [(cells[(o, s)]["se"] or 0.0) if (o, s) in cells else 0.0 for s in settings]
-        ax.bar(x - 0.4 + width * (j + 0.5), means, width, yerr=ses, capsize=2, label=o, color=cmap(j))
-        bars += [(x[i] - 0.4 + width * (j + 0.5), m) for i, m in enumerate(means) if np.isfinite(m)]
-        for i, s in enumerate(settings):
+        xs = x - 0.4 + width * (j + 0.5)
+        ax.bar(xs, means, width, yerr=ses, capsize=2, label=o, color=cmap(j))
+        bars += [(bx, m) for bx, m in zip(xs, means) if np.isfinite(m)]
+        for bx, s in zip(xs, settings):
             if any((d["objective"], d["setting"]) == (o, s) for d in diverged):
-                ax.text(x[i] - 0.4 + width * (j + 0.5), 0.0, " diverged", rotation=90, ha="center", va="bottom",
-                        fontsize=6, color=cmap(j))
+                ax.text(bx, 0.0, " diverged", rotation=90, ha="center", va="bottom", fontsize=6, color=cmap(j))
     names = AGENT_NAMES.get(task, {"good": "good agent", "bad": "bad agent"})
     for key, style in (("good", "--"), ("bad", ":")):
         if key in agents:

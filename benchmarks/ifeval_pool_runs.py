@@ -35,9 +35,9 @@ def main(argv=None) -> int:
 
     from bench_llm.ifeval_recipe import load_recipe
     from bench_llm.ifeval_run import ifeval_markdown, ifeval_table, paired_difference
-    from mpo.statistics import mean_se
     from bench_llm.run import cell_dir
     from mpo.errors import MPOError
+    from mpo.statistics import mean_se
 
     first, first_key, start, held, scored, trained = None, None, None, None, {}, {}
     for run in map(Path, args.runs):
