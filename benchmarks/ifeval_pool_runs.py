@@ -8,7 +8,11 @@ model paired by prompt (each prompt's verdict averaged over the pooled seeds).
 
 ``--against LABEL`` adds every other row's difference from that row, paired by prompt (prompt-level
 strict, points, mean ± SE over prompts): the comparison between two objectives, not each one's against
-the start model. One run is enough for it.
+the start model. ``--setting-against NAME`` adds each row's difference between every other setting and
+that one, the same way: what a setting (noisy labels, say) costs each objective on the same held-out
+prompts. One run is enough for either.
+
+    python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_noisy --setting-against base
 
 Refused (exit 2): a run not finished, runs whose held-out prompts, start-model verdicts, rows, settings
 or model differ, or two runs that trained a cell with the same seed.
@@ -26,18 +30,38 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 
+def paired_against(scored: dict, *, row: str | None = None, setting: str | None = None) -> list[str]:
+    """One line per (row, setting) of ``scored`` (-> the cells' ifeval.json documents): its prompt-level
+    strict difference, paired by prompt, from ``row``'s cells on the same setting, or (``setting``
+    given instead) from the same row's cells on ``setting``."""
+    from bench_llm.ifeval_run import paired_difference
+    from mpo.statistics import mean_se
+
+    if (row is None) == (setting is None):
+        raise ValueError("paired_against: give exactly one of row and setting")
+    lines = []
+    for (label, s), docs in scored.items():
+        base = (row, s) if row is not None else (label, setting)
+        if base != (label, s) and base in scored:
+            m, se = mean_se(paired_difference(docs, scored[base]))
+            name = f"{label} / {s}" if row is not None else f"{label}: {s} against {setting}"
+            lines.append(f"- {name}: {m:+.1f} ± {se:.1f}")
+    return lines
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="ifeval_bench run folders (each with DONE)")
     ap.add_argument("--out", help="also write the table (markdown) here")
     ap.add_argument("--against", metavar="LABEL", help="also each row's paired difference from this row")
+    ap.add_argument("--setting-against", metavar="NAME",
+                    help="also each row's paired difference between every other setting and this one")
     args = ap.parse_args(argv)
 
     from bench_llm.ifeval_recipe import load_recipe
-    from bench_llm.ifeval_run import ifeval_markdown, ifeval_table, paired_difference
+    from bench_llm.ifeval_run import ifeval_markdown, ifeval_table
     from bench_llm.run import cell_dir
     from mpo.errors import MPOError
-    from mpo.statistics import mean_se
 
     first, first_key, start, held, scored, trained = None, None, None, None, {}, {}
     for run in map(Path, args.runs):
@@ -71,15 +95,19 @@ def main(argv=None) -> int:
     text = ifeval_markdown(r, ifeval_table(r, start, scored))
     seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in trained.items())
     text += f"\nPooled cells: {seeds}.\n"
+    labels = list(dict.fromkeys(label for label, _ in scored))
     if args.against:
-        labels = list(dict.fromkeys(label for label, _ in scored))
         if args.against not in labels:
             ap.exit(2, f"--against {args.against!r}: no such row; the rows are {labels}\n")
         text += f"\nPaired by prompt against {args.against} (prompt strict, points, mean ± SE over prompts):\n\n"
-        for (label, s), docs in scored.items():
-            if label != args.against and (args.against, s) in scored:
-                m, se = mean_se(paired_difference(docs, scored[(args.against, s)]))
-                text += f"- {label} / {s}: {m:+.1f} ± {se:.1f}\n"
+        text += "".join(line + "\n" for line in paired_against(scored, row=args.against))
+    if args.setting_against:
+        names = [s.name for s in first.settings]
+        if args.setting_against not in names:
+            ap.exit(2, f"--setting-against {args.setting_against!r}: no such setting; the settings are {names}\n")
+        text += (f"\nEach row paired by prompt against its own cells on {args.setting_against} (prompt strict, points, "
+                 f"mean ± SE over prompts):\n\n")
+        text += "".join(line + "\n" for line in paired_against(scored, setting=args.setting_against))
     print(text, end="")
     if args.out:
         Path(args.out).write_text(text)

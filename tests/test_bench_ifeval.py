@@ -226,15 +226,11 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     """benchmarks/ifeval_pool_runs.py on the chain's run and a copy of it relabelled as training seed 1:
     two seeds per cell, the same start row; the same seed twice, an unfinished run and other prompts
     are refused (exit 2) with the run named."""
-    import importlib.util
     import shutil
 
     from bench_llm.run import cell_dir
 
-    spec = importlib.util.spec_from_file_location("ifeval_pool_runs", ROOT / "benchmarks" / "ifeval_pool_runs.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    pool = module.main
+    pool = _pool_module().main
 
     other = tmp_path / "seed1"
     shutil.copytree(out, other)
@@ -257,6 +253,9 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
         pool([str(out), "--against", "CPO"])
     assert e.value.code == 2 and "--against 'CPO': no such row" in capsys.readouterr().err
     with pytest.raises(SystemExit) as e:
+        pool([str(out), "--setting-against", "noisy-0.3"])
+    assert e.value.code == 2 and "--setting-against 'noisy-0.3': no such setting" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:
         pool([str(out), str(out)])
     assert e.value.code == 2 and "training seed 0 of SFT / base is already pooled" in capsys.readouterr().err
     (other / "DONE").unlink()
@@ -269,6 +268,28 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     with pytest.raises(SystemExit) as e:
         pool([str(out), str(other)])
     assert e.value.code == 2 and "held-out prompts or the start model's verdicts differ" in capsys.readouterr().err
+
+
+def _pool_module():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ifeval_pool_runs", ROOT / "benchmarks" / "ifeval_pool_runs.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_paired_against_a_row_compares_within_a_setting_and_against_a_setting_within_a_row():
+    paired_against = _pool_module().paired_against
+    v = lambda *xs: [{"prompt_strict": list(xs)}]  # noqa: E731
+    scored = {("SFT", "base"): v(1, 0, 1, 0), ("DPO", "base"): v(1, 1, 1, 0),
+              ("SFT", "noisy"): v(0, 0, 1, 0), ("DPO", "noisy"): v(1, 1, 0, 0)}
+    assert paired_against(scored, row="SFT") == ["- DPO / base: +25.0 ± 25.0", "- DPO / noisy: +25.0 ± 47.9"]
+    assert paired_against(scored, setting="base") == ["- SFT: noisy against base: -25.0 ± 25.0",
+                                                      "- DPO: noisy against base: -25.0 ± 25.0"]
+    assert paired_against({("SFT", "base"): v(1, 0)}, setting="noisy") == []  # nothing to pair with
+    with pytest.raises(ValueError):
+        paired_against(scored, row="SFT", setting="base")
 
 
 def test_paired_difference_is_per_prompt_verdicts_averaged_over_seeds():
