@@ -219,7 +219,24 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
     stamp = (out / "ifeval.md").stat().st_mtime_ns
     assert main(args) == 0  # finished: returns at once, nothing rewritten
     assert (out / "ifeval.md").stat().st_mtime_ns == stamp
+    _answer_length_checks(out, capsys)
     _pooling_checks(out, tmp_path, capsys)
+
+
+def _answer_length_checks(out: Path, capsys):
+    """benchmarks/ifeval_answer_lengths.py on the chain's run: a row per cell, and the start model's
+    answers again at a larger budget, scored on the same prompts."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ifeval_answer_lengths", ROOT / "benchmarks" / "ifeval_answer_lengths.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    capsys.readouterr()
+    assert module.main([str(out), "--start-budget", "32"]) == 0
+    text = capsys.readouterr().out
+    assert "| start model | " in text and "| dpo/base/seed-0 | " in text and "| sft/base/seed-0 | " in text
+    assert "The start model at 32 new tokens: prompt-level strict " in text and " of 6 answers at the new budget" in text
+    assert len(json.loads((out / "start-budget-32" / "model_outputs.json").read_text())) == 6
 
 
 def _pooling_checks(out: Path, tmp_path: Path, capsys):
@@ -324,3 +341,22 @@ def test_a_corrected_chosen_answer_is_kept_only_if_the_checkers_accept_it():
     assert counts["corrected"] == 1 and counts["tied"] == 0
     assert rows[0]["chosen"][0]["content"] == rows[0]["rejected"][0]["content"].lower()  # a minimal pair
     assert setting_rows(b, IFSettingSpec("base"), seed=0)[1]["tied"] == 1
+
+
+def test_answer_lengths_count_the_answers_at_the_budget(tmp_path):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("ifeval_answer_lengths", ROOT / "benchmarks" / "ifeval_answer_lengths.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    words = str.split  # a tokenizer stand-in: one token per word
+    got = module.lengths(["a b c d", "a b", "a b c"], words, budget=4, slack=1)
+    assert got == {"answers": 3, "mean_tokens": 3.0, "at_budget": 2}
+    assert module.lengths(["a b c"], words, budget=4, slack=0)["at_budget"] == 0
+    run = tmp_path / "run"
+    for cell in ("sft/base/seed-0", "dpo/base/seed-0", "dpo/noisy/seed-0"):
+        (run / "cells" / cell / "eval").mkdir(parents=True)
+    (run / "cells" / "sft/base/seed-0/eval/model_outputs.json").write_text("[]")
+    (run / "cells" / "dpo/noisy/seed-0/eval/model_outputs.json").write_text("[]")
+    # the start first, then the finished cells only (dpo/base has no outputs yet)
+    assert [label for label, _ in module.answer_files(run)] == ["start model", "dpo/noisy/seed-0", "sft/base/seed-0"]
