@@ -226,11 +226,7 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
 def _answer_length_checks(out: Path, capsys):
     """benchmarks/ifeval_answer_lengths.py on the chain's run: a row per cell, and the start model's
     answers again at a larger budget, scored on the same prompts."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("ifeval_answer_lengths", ROOT / "benchmarks" / "ifeval_answer_lengths.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("ifeval_answer_lengths")
     capsys.readouterr()
     assert module.main([str(out), "--start-budget", "32"]) == 0
     text = capsys.readouterr().out
@@ -247,7 +243,7 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
 
     from bench_llm.run import cell_dir
 
-    pool = _pool_module().main
+    pool = _benchmark("ifeval_pool_runs").main
 
     other = tmp_path / "seed1"
     shutil.copytree(out, other)
@@ -287,17 +283,18 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     assert e.value.code == 2 and "held-out prompts or the start model's verdicts differ" in capsys.readouterr().err
 
 
-def _pool_module():
+def _benchmark(name: str):
+    """A script of benchmarks/ as a module."""
     import importlib.util
 
-    spec = importlib.util.spec_from_file_location("ifeval_pool_runs", ROOT / "benchmarks" / "ifeval_pool_runs.py")
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
 def test_paired_against_a_row_compares_within_a_setting_and_against_a_setting_within_a_row():
-    paired_against = _pool_module().paired_against
+    paired_against = _benchmark("ifeval_pool_runs").paired_against
     v = lambda *xs: [{"prompt_strict": list(xs)}]  # noqa: E731
     scored = {("SFT", "base"): v(1, 0, 1, 0), ("DPO", "base"): v(1, 1, 1, 0),
               ("SFT", "noisy"): v(0, 0, 1, 0), ("DPO", "noisy"): v(1, 1, 0, 0)}
@@ -344,11 +341,7 @@ def test_a_corrected_chosen_answer_is_kept_only_if_the_checkers_accept_it():
 
 
 def test_answer_lengths_count_the_answers_at_the_budget(tmp_path):
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("ifeval_answer_lengths", ROOT / "benchmarks" / "ifeval_answer_lengths.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = _benchmark("ifeval_answer_lengths")
     words = str.split  # a tokenizer stand-in: one token per word
     got = module.lengths(["a b c d", "a b", "a b c"], words, budget=4, slack=1)
     assert got == {"answers": 3, "mean_tokens": 3.0, "at_budget": 2}
