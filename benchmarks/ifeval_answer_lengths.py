@@ -74,6 +74,10 @@ def main(argv=None) -> int:
     ap.add_argument("--start-budget", type=int, metavar="N",
                     help="also the start model's held-out answers at N new tokens, scored and paired with its row")
     args = ap.parse_args(argv)
+    if args.slack < 0:
+        ap.error(f"--slack: a number of tokens, 0 or more (got {args.slack})")
+    if args.start_budget is not None and args.start_budget < 1:
+        ap.error(f"--start-budget: new tokens, 1 or more (got {args.start_budget})")
 
     from transformers import AutoTokenizer
 

@@ -353,3 +353,10 @@ def test_answer_lengths_count_the_answers_at_the_budget(tmp_path):
     (run / "cells" / "dpo/noisy/seed-0/eval/model_outputs.json").write_text("[]")
     # the start first, then the finished cells only (dpo/base has no outputs yet)
     assert [label for label, _ in module.answer_files(run)] == ["start model", "dpo/noisy/seed-0", "sft/base/seed-0"]
+    for bad in (["--slack", "-1"], ["--start-budget", "0"]):  # refused before any work
+        with pytest.raises(SystemExit) as e:
+            module.main([str(run), *bad])
+        assert e.value.code == 2
+    with pytest.raises(SystemExit) as e:  # not a run folder
+        module.main([str(tmp_path / "nothing")])
+    assert e.value.code == 2
