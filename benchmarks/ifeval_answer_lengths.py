@@ -43,7 +43,7 @@ def answer_files(run: Path) -> list[tuple[str, Path]]:
 
 def start_at_budget(run: Path, r, budget: int, encode, slack: int) -> str:
     """The start model's greedy answers to the run's held-out prompts at ``budget`` new tokens, scored and
-    compared with the run's start row (paired by prompt); a markdown paragraph."""
+    compared with the run's start row (paired by prompt); a markdown paragraph. ``encode``: text -> ids."""
     from bench_llm.build import outputs
     from bench_llm.ifeval_run import paired_difference, score_outputs
     from eval.generate import GenerationSettings
@@ -56,8 +56,7 @@ def start_at_budget(run: Path, r, budget: int, encode, slack: int) -> str:
     out = outputs(Path(resolve(r.model)), [x["prompt"] for x in held], run / f"start-budget-{budget}", settings,
                   f"start-budget-{budget}")
     doc = score_outputs(out, held)
-    got = lengths([o["output"] for o in json.loads(out.read_text())], lambda t: encode(t, add_special_tokens=False),
-                  budget, slack)
+    got = lengths([o["output"] for o in json.loads(out.read_text())], encode, budget, slack)
     m, se = mean_se(paired_difference([doc], [start]))
     acc = doc["accuracies"]["prompt_level_strict"]
     return (f"The start model at {budget} new tokens: prompt-level strict {acc['accuracy']:.1f} ± "
@@ -88,14 +87,15 @@ def main(argv=None) -> int:
         if not (run / "resolved_recipe.yaml").is_file():
             ap.exit(2, f"{run}: not an ifeval_bench run folder (no resolved_recipe.yaml)\n")
         r = load_recipe(run / "resolved_recipe.yaml")
-        encode = AutoTokenizer.from_pretrained(resolve(r.model)).encode
+        tokenizer = AutoTokenizer.from_pretrained(resolve(r.model))
+        encode = lambda t: tokenizer.encode(t, add_special_tokens=False)  # noqa: E731  (the answer's tokens only)
         budget = r.evaluation.max_new_tokens
         print(f"{run}: budget {budget} new tokens\n\n| answers of | mean new tokens (recorded) | at the budget (re-encoded) |"
               "\n| --- | --- | --- |")
         for label, folder in answer_files(run):
             outs = [o["output"] for o in json.loads((folder / "model_outputs.json").read_text())]
             gen = json.loads((folder / "generation.json").read_text())
-            got = lengths(outs, lambda t: encode(t, add_special_tokens=False), budget, args.slack)
+            got = lengths(outs, encode, budget, args.slack)
             made = gen.get("generated_now") or gen["n"]  # a resumed generation counts the tokens it made now
             note = "" if made == gen["n"] else f" (the {made} generated last)"
             print(f"| {label} | {gen['new_tokens'] / made:.1f}{note} | {got['at_budget']} of {got['answers']} |")
