@@ -151,7 +151,7 @@ def setting_rows(built: Built, setting, seed: int) -> tuple[list[dict], dict]:
         if chosen.strip() == rejected.strip() or not chosen.strip() or not rejected.strip():
             counts["identical_or_empty"] += 1
             continue
-        if setting.kind == "noisy" and rng.random() < setting.flip:
+        if setting.flip is not None and rng.random() < setting.flip:
             chosen, rejected = rejected, chosen
             counts["flipped"] += 1
         rows.append(_row(rec["prompt"], chosen, rejected, key=rec["key"]))

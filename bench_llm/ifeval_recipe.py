@@ -59,17 +59,21 @@ class IFSettingSpec:
     ``length``: a judge biased to length: ties go to the longer sample, and a prompt whose samples all
     score the same gives the longest against the shortest instead of being dropped; ``corrected``: base,
     except that a prompt where no sample follows every constraint gets the best sample corrected by rule
-    (``ifeval_correct``: kept only if the checkers then accept it) against that sample as it was."""
+    (``ifeval_correct``: kept only if the checkers then accept it) against that sample as it was.
+    ``flip`` on ``length`` or ``corrected`` swaps that share of their pairs too (noisy labels on data
+    whose labels carry information); ``noisy`` is ``base`` with ``flip``, and needs it."""
 
     name: str
     kind: Literal["base", "noisy", "length", "corrected"] = "base"
     flip: float | None = None
 
     def __post_init__(self):
-        if self.kind == "noisy" and (self.flip is None or not 0.0 < self.flip < 1.0):
-            raise ConfigError(f"flip: a noisy setting needs flip in (0, 1), got {self.flip}")
-        if self.kind != "noisy" and self.flip is not None:
-            raise ConfigError(f"flip: only a noisy setting flips labels; remove flip from {self.name!r}")
+        if self.kind == "noisy" and self.flip is None:
+            raise ConfigError(f"flip: a noisy setting needs flip in (0, 1); {self.name!r} has none")
+        if self.kind == "base" and self.flip is not None:
+            raise ConfigError(f"flip: base with flipped labels is kind noisy; write kind: noisy in {self.name!r}")
+        if self.flip is not None and not 0.0 < self.flip < 1.0:
+            raise ConfigError(f"flip: expected a share in (0, 1), got {self.flip} in {self.name!r}")
 
 
 @dataclass

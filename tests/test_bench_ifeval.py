@@ -175,7 +175,9 @@ def test_shipped_recipes_validate():
 @pytest.mark.parametrize("override, message", [
     ("evaluation.judge=ifevl", "evaluation.judge: 'ifevl': unknown judge. Did you mean 'ifeval'?"),
     ("settings=[{name: a}, {name: a}]", "settings.1.name: setting 'a' is named twice"),
-    ("settings=[{name: x, kind: length, flip: 0.3}]", "flip: only a noisy setting flips labels"),
+    ("settings=[{name: x, kind: base, flip: 0.3}]", "flip: base with flipped labels is kind noisy"),
+    ("settings=[{name: x, kind: corrected, flip: 1.5}]", "flip: expected a share in (0, 1), got 1.5"),
+    ("settings=[{name: x, kind: noisy}]", "flip: a noisy setting needs flip in (0, 1)"),
     ("sampling.samples=1", "samples: expected at least 2"),
     ("objectives.0.recipe=nowhere.yaml", "objectives.0.recipe: no such recipe file"),
     ("objectives.1.overrides=[peft=null]", "objectives.1.recipe: the bench trains LoRA adapters"),
@@ -338,6 +340,31 @@ def test_a_corrected_chosen_answer_is_kept_only_if_the_checkers_accept_it():
     assert counts["corrected"] == 1 and counts["tied"] == 0
     assert rows[0]["chosen"][0]["content"] == rows[0]["rejected"][0]["content"].lower()  # a minimal pair
     assert setting_rows(b, IFSettingSpec("base"), seed=0)[1]["tied"] == 1
+
+
+def test_flip_on_corrected_swaps_that_share_of_its_pairs_corrected_ones_included():
+    """Noisy labels on data whose labels carry information: a share ``flip`` of the corrected
+    setting's pairs, minimal pairs included, have chosen and rejected swapped, and counted."""
+    n = 400
+    mixed_case = ["The Garden Is Green And Full Of Flowers In The Morning Light.",  # English for langdetect
+                  "The Sun Is Warm Over The Quiet Little Town Today."]
+    b = _built([mixed_case] * n + [["good", "bad"]] * n,
+               [[False, False]] * n + [[True, False]] * n)
+    for rec in b.prompts["train"]:
+        rec.update(instruction_id_list=["change_case:english_lowercase"], kwargs=[{}], prompt=f"Say {rec['key']}.")
+    clean, clean_counts = setting_rows(b, IFSettingSpec("c", "corrected"), seed=0)
+    rows, counts = setting_rows(b, IFSettingSpec("c-0.3", "corrected", 0.3), seed=0)
+    assert clean_counts["flipped"] == 0 and counts["corrected"] == clean_counts["corrected"] == n
+    assert counts["rows"] == clean_counts["rows"] == 2 * n
+
+    def swapped(r):  # a corrected answer is the lowercase one; a good one is "good"
+        c = r["chosen"][0]["content"]
+        return c == "bad" or (c != "good" and c != c.lower())
+
+    assert not any(swapped(r) for r in clean)
+    minimal = [swapped(r) for r in rows if r["chosen"][0]["content"] not in ("good", "bad")]
+    assert sum(swapped(r) for r in rows) == counts["flipped"]
+    assert 0.22 < counts["flipped"] / (2 * n) < 0.38 and 0.2 < sum(minimal) / n < 0.4
 
 
 def test_answer_lengths_count_the_answers_at_the_budget(tmp_path):
