@@ -13,7 +13,7 @@ own samples on the training prompts, their checker scores, and the preference pa
 
 The pairs of a setting are then drawn from the scores (``setting_rows``): chosen a best-ranked sample,
 rejected a worst-ranked one; a prompt whose samples all rank the same carries no preference and is
-dropped (counted), as are identical and empty responses (see ``IFSettingSpec`` for noisy and length).
+dropped (counted), as are identical and empty responses (see ``IFSettingSpec`` for the other kinds and ``flip``).
 
 The cache folder is named by the hash of the start model's provenance (a shipped model's file SHA-256,
 or its name), the prompts, the sampling settings and the torch/transformers versions; it is used only
