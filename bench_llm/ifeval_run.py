@@ -93,7 +93,7 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
     write_json_atomic(folder.path / "reference" / "ifeval.json", start)
     timings["reference_outputs"] = time.perf_counter() - t0
 
-    cells = [(row, s, k) for row in r.objectives for s in r.settings for k in range(r.seeds)]
+    cells = grid_cells(r)
     cell_dirs, per_cell, failed, scored = [], [], [], {}
     bar = tqdm(cells, desc="bench-llm cells", unit="cell", dynamic_ncols=True)
     for row, s, k in bar:
@@ -108,6 +108,8 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
         per_cell.append({"cell": str(cell.relative_to(folder.path)), **t})
         cell_dirs.append(str(cell))
         scored.setdefault((row.label, s.name), []).append(json.loads((cell / "ifeval.json").read_text()))
+        if len(cell_dirs) + len(failed) < len(cells):
+            write_ifeval_tables(folder, r, start, scored, failed, partial=(len(cell_dirs) + len(failed), len(cells)))
     bar.close()
     timings["cells"] = per_cell
     for stage in ("train", "generate", "judge"):
@@ -119,13 +121,7 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
 
     write_report(cell_dirs, folder.path, title=f"Verifiable-instruction bench {r.name}: win rate against the start "
                                                f"model ({r.evaluation.judge} judge) and prompt-level strict accuracy")
-    table = ifeval_table(r, start, scored)
-    folder.write_json("ifeval.json", table)
-    text = ifeval_markdown(r, table)
-    if failed:
-        text += "\nDiverged runs (not in the table):\n" + "\n".join(
-            f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
-    folder.write_text("ifeval.md", text)
+    write_ifeval_tables(folder, r, start, scored, failed)
     plot_constraints(folder.path, held, start, scored)
     folder.write_json("timings.json", timings)
     folder.write_json("run.json", run_info(command="bench-llm", name=r.name, seed=r.seed, status="done",
@@ -133,6 +129,32 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
                                            timings={k: v for k, v in timings.items() if k != "cells"}))
     folder.finish(cells=len(cells))
     return folder.path
+
+
+def grid_cells(r: IFEvalBenchRecipe) -> list[tuple]:
+    """The (objective, setting, seed) cells in the order they run: seed-major, so that a grid stopped
+    part-way (it takes hours on a CPU) has every row and setting at seed 0 before any at seed 1, and the
+    partial ifeval.md is a whole one-seed table as early as it can be."""
+    return [(row, s, k) for k in range(r.seeds) for row in r.objectives for s in r.settings]
+
+
+def write_ifeval_tables(folder, r: IFEvalBenchRecipe, start: dict, scored: dict, failed: list[dict],
+                        partial: tuple[int, int] | None = None) -> None:
+    """``ifeval.json`` and ``ifeval.md`` of the cells scored so far; ``partial`` (cells done, cells in all)
+    while the grid goes on, said at the top of both files so that they are not read as the finished table."""
+    table = ifeval_table(r, start, scored)
+    text = ifeval_markdown(r, table)
+    if partial is not None:
+        done, total = partial
+        short = sorted(f"{label} / {s}" for (label, s), docs in scored.items() if len(docs) < r.seeds)
+        table["partial"] = {"cells_done": done, "cells": total, "fewer_seeds": short}
+        text = (f"**Partial: {done} of {total} cells done; the run goes on (DONE marks its end).**"
+                + (f" At fewer than {r.seeds} seeds so far: {', '.join(short)}." if short else "") + "\n\n" + text)
+    if failed:
+        text += "\nDiverged runs (not in the table):\n" + "\n".join(
+            f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
+    folder.write_json("ifeval.json", table)
+    folder.write_text("ifeval.md", text)
 
 
 def share_reference(r: IFEvalBenchRecipe, data_paths: dict, run_dir: Path) -> dict:

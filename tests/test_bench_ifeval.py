@@ -164,7 +164,7 @@ def test_pairs_best_against_worst_ties_dropped_noise_and_length_bias():
 def test_shipped_recipes_validate():
     from mpo.recipe import load
 
-    for name in ("ifeval_quick", "ifeval_grid"):
+    for name in ("ifeval_quick", "ifeval_grid", "ifeval_grid_large"):
         r = load(ROOT / f"recipes/bench_llm/{name}.yaml")
         assert r.kind == "ifeval_bench" and r.model == "smollm2-135m-instruct"
     grid = load(ROOT / "recipes/bench_llm/ifeval_grid.yaml")
@@ -306,6 +306,35 @@ def test_paired_against_a_row_compares_within_a_setting_and_against_a_setting_wi
     assert paired_against({("SFT", "base"): v(1, 0)}, setting="noisy") == []  # nothing to pair with
     with pytest.raises(ValueError):
         paired_against(scored, row="SFT", setting="base")
+
+
+def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tmp_path):
+    from bench_llm.ifeval_run import grid_cells, write_ifeval_tables
+    from mpo.recipe import load
+    from mpo.run_folder import RunFolder
+
+    r = load(ROOT / "recipes/bench_llm/ifeval_grid.yaml")
+    cells = grid_cells(r)
+    n = len(r.objectives) * len(r.settings)
+    assert len(cells) == n * r.seeds and {k for _, _, k in cells[:n]} == {0} and {k for _, _, k in cells[n:]} == {1}
+    assert [(o.label, s.name) for o, s, _ in cells[:n]] == [(o.label, s.name) for o, s, _ in cells[n:]]
+
+    acc = {a: {"accuracy": 50.0, "standard_error": 5.0} for a in ("prompt_level_strict", "instruction_level_strict",
+                                                                   "prompt_level_loose", "instruction_level_loose")}
+    doc = lambda *xs: {"accuracies": acc, "prompt_strict": list(xs), "held_out_pair": [False] * len(xs)}  # noqa: E731
+    start = doc(False, False, True, True)
+    scored = {("SFT", "base"): [doc(True, False, True, True), doc(True, True, True, True)],
+              ("DPO", "base"): [doc(True, True, True, False)]}
+    folder = RunFolder(tmp_path)
+    write_ifeval_tables(folder, r, start, scored, [], partial=(3, 66))
+    text = (tmp_path / "ifeval.md").read_text()
+    assert text.startswith("**Partial: 3 of 66 cells done") and "fewer than 2 seeds so far: DPO / base." in text
+    table = json.loads((tmp_path / "ifeval.json").read_text())
+    assert table["partial"] == {"cells_done": 3, "cells": 66, "fewer_seeds": ["DPO / base"]}
+    assert table["cells"]["SFT"]["base"]["gain"]["mean"] == 37.5 and "| IPO | - | - |" in text  # not run yet: -
+    write_ifeval_tables(folder, r, start, scored, [])  # the end: the same table, nothing said partial
+    assert "Partial" not in (tmp_path / "ifeval.md").read_text()
+    assert "partial" not in json.loads((tmp_path / "ifeval.json").read_text())
 
 
 def test_paired_difference_is_per_prompt_verdicts_averaged_over_seeds():

@@ -1,13 +1,15 @@
 # The verifiable-instruction bench's whole grid: SmolLM2-135M-Instruct aligned on its own samples with
 # every Table 2 objective, TA-MPO (1)(2)(3), SFT on the chosen answers and the two objectives
 # discovered on the MuJoCo bench (CPO's coefficients, and the learned 1S-MPO), on three settings (the
-# checkers' labels, 30% of them flipped, and a judge biased to length), two seeds. Resumable per cell:
-# run the same command again after an interruption.
+# checkers' labels, 30% of them flipped, and a judge biased to length), two seeds, at the quick
+# preset's prompts (120 training, 100 held out): 66 cells of about 7 min each on 2 CPU cores.
+# Resumable per cell (run the same command again after an interruption); cells run seed 0 first, and
+# ifeval.md is rewritten after each one (marked partial until DONE).
 #     mpo bench-llm recipes/bench_llm/ifeval_grid.yaml
+# More prompts, same code: ifeval_grid_large.yaml.
 base: ifeval_quick.yaml
 name: ifeval_grid
 description: SmolLM2-135M-Instruct on verifiable instructions, the whole grid (11 objectives x 3 settings x 2 seeds)
-prompts: {train: 300, held_out: 150}
 settings:
   - {name: base, kind: base}
   - {name: noisy-0.3, kind: noisy, flip: 0.3}

@@ -16,5 +16,6 @@ objectives:
   - {recipe: ../llm/smollm2/dpo.yaml}
   - {recipe: ../llm/smollm2/ta-mpo-2-quadratic.yaml}
 seeds: 1
-evaluation: {max_new_tokens: 96, batch_size: 16, judge: ifeval}
+# 48 greedy answers a batch: 1.2x the rate of 16 here, the same answers (measured on 48 held-out prompts)
+evaluation: {max_new_tokens: 96, batch_size: 48, judge: ifeval}
 seed: 0
