@@ -149,7 +149,8 @@ def write_ifeval_tables(folder, r: IFEvalBenchRecipe, start: dict, scored: dict,
         short = sorted(f"{label} / {s}" for (label, s), docs in scored.items() if len(docs) < r.seeds)
         table["partial"] = {"cells_done": done, "cells": total, "fewer_seeds": short}
         text = (f"**Partial: {done} of {total} cells done; the run goes on (DONE marks its end).**"
-                + (f" At fewer than {r.seeds} seeds so far: {', '.join(short)}." if short else "") + "\n\n" + text)
+                + (f" {len(short)} of the {len(scored)} rows and settings in it at fewer than {r.seeds} seeds so far "
+                   f"(ifeval.json: partial.fewer_seeds)." if short else "") + "\n\n" + text)
     if failed:
         text += "\nDiverged runs (not in the table):\n" + "\n".join(
             f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"

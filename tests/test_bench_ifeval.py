@@ -328,7 +328,7 @@ def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tm
     folder = RunFolder(tmp_path)
     write_ifeval_tables(folder, r, start, scored, [], partial=(3, 66))
     text = (tmp_path / "ifeval.md").read_text()
-    assert text.startswith("**Partial: 3 of 66 cells done") and "fewer than 2 seeds so far: DPO / base." in text
+    assert text.startswith("**Partial: 3 of 66 cells done") and "1 of the 2 rows and settings in it at fewer than 2 seeds" in text
     table = json.loads((tmp_path / "ifeval.json").read_text())
     assert table["partial"] == {"cells_done": 3, "cells": 66, "fewer_seeds": ["DPO / base"]}
     assert table["cells"]["SFT"]["base"]["gain"]["mean"] == 37.5 and "| IPO | - | - |" in text  # not run yet: -
