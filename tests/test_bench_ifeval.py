@@ -223,6 +223,19 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
     assert (out / "ifeval.md").stat().st_mtime_ns == stamp
     _answer_length_checks(out, capsys)
     _pooling_checks(out, tmp_path, capsys)
+    _generation_batch_checks(capsys)
+
+
+def _generation_batch_checks(capsys):
+    """benchmarks/generation_batch.py: a line per batch size, its rate against the first and the answers
+    that differ from the first's, on the real model (the first against itself: none)."""
+    capsys.readouterr()
+    assert _benchmark("generation_batch").main(["--prompts", "3", "--batch-sizes", "1", "3", "--max-new-tokens", "8"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert "3 prompts, 8 new tokens" in lines[0] and len(lines) == 3
+    one, three = (json.loads(x) for x in lines[1:])
+    assert one["batch_size"] == 1 and one["rate_vs_1"] == 1.0 and one["answers_differing_from_1"] == 0
+    assert three["batch_size"] == 3 and 0 <= three["answers_differing_from_1"] <= 3 and three["new_tokens"] > 0
 
 
 def _answer_length_checks(out: Path, capsys):
