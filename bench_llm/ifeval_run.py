@@ -22,6 +22,7 @@ Run folder (``output_dir``)::
     table.md, table.csv, runs.csv, report.json   mpo eval report over the cells
     ifeval.md, ifeval.json                IFEval's four accuracies per row and setting, gains over the start
     constraints.png                       per constraint type: the share followed (strict), start and rows
+    gains.png                             each row's gain over the start model per setting (with the tables)
     timings.json                          wall time of each stage; DONE when everything finished
 
 A killed run resumes where it stopped: finished cells are skipped.
@@ -156,6 +157,39 @@ def write_ifeval_tables(folder, r: IFEvalBenchRecipe, start: dict, scored: dict,
             f"- {f['objective']}, {f['setting']}, seed {f['seed']}: {f['reason'][:200]} ({f['cell']})" for f in failed) + "\n"
     folder.write_json("ifeval.json", table)
     folder.write_text("ifeval.md", text)
+    plot_gains(folder.path, table, partial)
+
+
+def plot_gains(run_dir: Path, table: dict, partial: tuple[int, int] | None = None) -> Path | None:
+    """``gains.png``: each row's gain in prompt-level strict accuracy over the start model per setting,
+    with its standard error (paired by prompt) as a bar; cells not run yet are left empty."""
+    from mpo.plots import pyplot
+
+    plt = pyplot()
+    if plt is None:
+        return None
+    rows, settings = table["rows"], table["settings"]
+    fig, ax = plt.subplots(figsize=(7.5, 0.17 * len(rows) * len(settings) + 1.4))
+    h = 0.8 / len(settings)
+    for j, setting in enumerate(settings):
+        ys, means, ses = [], [], []
+        for i, label in enumerate(rows):
+            g = table["cells"].get(label, {}).get(setting, {}).get("gain")
+            if g is not None:
+                ys.append(i + (j - (len(settings) - 1) / 2) * h)
+                means.append(g["mean"])
+                ses.append(g["se"] or 0.0)
+        ax.barh(ys, means, h, xerr=ses, label=setting, capsize=2)
+    ax.axvline(0.0, color="0.3", lw=0.8)
+    ax.set_yticks(range(len(rows)))
+    ax.set_yticklabels(rows, fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("gain over the start model, prompt-level strict accuracy (points), ± SE paired by prompt", fontsize=8)
+    start = table["start"]["prompt_level_strict"]["accuracy"]
+    ax.set_title(f"{table['model']}: start {start:.1f} on {table['held_out_prompts']} held-out prompts"
+                 + (f" (partial: {partial[0]} of {partial[1]} cells)" if partial else ""), fontsize=9)
+    ax.legend(fontsize=7, loc="lower right")
+    return save_figure(fig, Path(run_dir) / "gains.png", dpi=110)
 
 
 def share_reference(r: IFEvalBenchRecipe, data_paths: dict, run_dir: Path) -> dict:
