@@ -1,11 +1,11 @@
-"""``mpo bench-llm RECIPE [key.sub=value ...] [--dry-run]``: the LLM benches (docs/bench_llm.md):
+"""``mpo bench-llm RECIPE [key.sub=value ...] [--dry-run] [--workers N]``: the LLM benches (docs/bench_llm.md):
 ``kind: llm_bench`` (the synthetic task on a scratch model) and ``kind: ifeval_bench`` (a real
 instruct model on verifiable instructions). Light at import time; torch, transformers and
 alpaca_eval load inside the command."""
 
 from __future__ import annotations
 
-from mpo.cli_args import add_recipe_arguments, recipe_command
+from mpo.cli_args import add_recipe_arguments, positive_int, recipe_command
 
 KINDS = ("llm_bench", "ifeval_bench")
 
@@ -24,16 +24,25 @@ def resolved(recipe, source=None):
     return resolve(recipe, source)
 
 
-def run(recipe, source=None):
+def run(recipe, source=None, workers: int = 1):
     if recipe.kind == "ifeval_bench":
         from .ifeval_run import run as run_bench
-    else:
-        from .run import run as run_bench
+
+        return run_bench(recipe, source=source, workers=workers)
+    if workers != 1:
+        from mpo.errors import ConfigError
+
+        raise ConfigError(f"{source or recipe.name}: --workers {workers}: kind llm_bench runs its cells in one process "
+                          f"(its whole grid takes minutes); drop --workers")
+    from .run import run as run_bench
+
     return run_bench(recipe, source=source)
 
 
-cmd_bench_llm = recipe_command("bench_llm.cli:load_recipe", "bench_llm.cli:resolved", "bench_llm.cli:run",
-                               "table.md, cells/; ifeval_bench also ifeval.md")
+def cmd_bench_llm(args) -> int:
+    return recipe_command("bench_llm.cli:load_recipe", "bench_llm.cli:resolved",
+                          lambda recipe, source: run(recipe, source, workers=args.workers),
+                          "table.md, cells/; ifeval_bench also ifeval.md")(args)
 
 
 def register(sub) -> None:
@@ -45,4 +54,7 @@ def register(sub) -> None:
                                    "a synthetic task; kind: ifeval_bench aligns a real model (SmolLM2-135M-Instruct, "
                                    "shipped by a PyPI package) on its own samples scored by IFEval's checkers.")
     add_recipe_arguments(s, "an LLM bench (kind: llm_bench or ifeval_bench)", "seeds=1, prompts.train=64")
+    s.add_argument("--workers", type=positive_int, default=1, metavar="N",
+                   help="kind ifeval_bench: train and judge N cells at once, each in its own process with the cores "
+                        "shared out (on 2 cores, 2 workers do about 1.2x the work of 1); resuming with another N is fine")
     s.set_defaults(fn=cmd_bench_llm)

@@ -48,7 +48,9 @@ from .run import _quiet_libraries, _slug, cell_dir, train_cell
 ACCURACIES = ("prompt_level_strict", "instruction_level_strict", "prompt_level_loose", "instruction_level_loose")
 
 
-def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
+def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1) -> Path:
+    """The whole chain (module docstring); ``workers`` > 1 trains and generates that many cells at once,
+    each in a process of its own with the CPU's cores shared out (``run_cells``)."""
     from tqdm.auto import tqdm
 
     from eval.generate import GenerationSettings
@@ -95,23 +97,21 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
     timings["reference_outputs"] = time.perf_counter() - t0
 
     cells = grid_cells(r)
-    cell_dirs, per_cell, failed, scored = [], [], [], {}
-    bar = tqdm(cells, desc="bench-llm cells", unit="cell", dynamic_ncols=True)
-    for row, s, k in bar:
-        bar.set_postfix_str(f"{row.label} / {s.name} / seed {k}")
-        cell = cell_dir(folder.path, row.label, s.name, k)
-        data = shared.get((row.label, s.name), data_paths[s.name])
-        t, failure = run_cell(r, row, s, k, cell, data, held, greedy, reference, prompts_file)
-        if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
-            failed.append({"cell": str(cell.relative_to(folder.path)), "objective": row.label, "setting": s.name,
-                           "seed": k, **failure})
-            continue
-        per_cell.append({"cell": str(cell.relative_to(folder.path)), **t})
-        cell_dirs.append(str(cell))
-        scored.setdefault((row.label, s.name), []).append(json.loads((cell / "ifeval.json").read_text()))
-        if len(cell_dirs) + len(failed) < len(cells):
-            write_ifeval_tables(folder, r, start, scored, failed, partial=(len(cell_dirs) + len(failed), len(cells)))
+    jobs = [(row, s, k, cell_dir(folder.path, row.label, s.name, k), shared.get((row.label, s.name), data_paths[s.name]))
+            for row, s, k in cells]
+    results: dict[int, tuple] = {}  # cell index -> (seconds per stage, failure or None), as cells finish
+    bar = tqdm(total=len(cells), desc="bench-llm cells", unit="cell", dynamic_ncols=True)
+    for i, t, failure in run_cells(r, jobs, held, greedy, reference, prompts_file, workers):
+        results[i] = (t, failure)
+        row, s, k = cells[i]
+        bar.update(1)
+        bar.set_postfix_str(f"{row.label} / {s.name} / seed {k} done")
+        if len(results) < len(cells):
+            _, _, failed, scored = tally(folder.path, jobs, results)
+            write_ifeval_tables(folder, r, start, scored, failed, partial=(len(results), len(cells)))
     bar.close()
+    cell_dirs, per_cell, failed, scored = tally(folder.path, jobs, results)
+    timings["workers"] = workers
     timings["cells"] = per_cell
     for stage in ("train", "generate", "judge"):
         timings[f"{stage}_total"] = sum(c.get(stage, 0.0) for c in per_cell)
@@ -130,6 +130,73 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None) -> Path:
                                            timings={k: v for k, v in timings.items() if k != "cells"}))
     folder.finish(cells=len(cells))
     return folder.path
+
+
+def tally(run_dir: Path, jobs: list[tuple], results: dict[int, tuple]) -> tuple[list, list, list, dict]:
+    """The finished cells in grid order, whatever order they finished in: (cell folders, seconds per
+    stage, diverged cells, {(row label, setting): [ifeval.json of each seed]})."""
+    cell_dirs, per_cell, failed, scored = [], [], [], {}
+    for i in sorted(results):
+        (row, s, k, cell, _), (t, failure) = jobs[i], results[i]
+        where = str(cell.relative_to(run_dir))
+        if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
+            failed.append({"cell": where, "objective": row.label, "setting": s.name, "seed": k, **failure})
+            continue
+        per_cell.append({"cell": where, **t})
+        cell_dirs.append(str(cell))
+        scored.setdefault((row.label, s.name), []).append(json.loads((cell / "ifeval.json").read_text()))
+    return cell_dirs, per_cell, failed, scored
+
+
+def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], held: list[dict], greedy, reference: Path, prompts_file: Path,
+              workers: int = 1):
+    """Yields (cell index, seconds per stage, failure or None) as the cells finish. One worker: each cell
+    in turn, in this process. More: the finished ones first, then the rest in grid order on a pool of
+    ``workers`` processes (spawned, so nothing of this process's torch state is shared), each with
+    ``cores // workers`` torch threads: on 2 cores two one-thread cells do 1.2x the work of one
+    two-thread cell (docs/bench_llm.md), since much of a step is not spread over threads. A cell's
+    numbers depend on its thread count (summation order), which its ``timing.json`` records."""
+    if workers == 1:
+        for i, (row, s, k, cell, data) in enumerate(jobs):
+            yield (i, *run_cell(r, row, s, k, cell, data, held, greedy, reference, prompts_file))
+        return
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    todo = []
+    for i, (row, s, k, cell, data) in enumerate(jobs):
+        t = finished_cell(cell)
+        if t is not None:
+            yield i, t, None
+        else:
+            todo.append(i)
+    if not todo:
+        return
+    threads = max(1, len(os.sched_getaffinity(0)) // workers)
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
+                             initializer=_worker_start, initargs=(threads,)) as pool:
+        futures = {pool.submit(run_cell, r, *jobs[i][:3], jobs[i][3], jobs[i][4], held, greedy, reference,
+                               prompts_file): i for i in todo}
+        try:
+            for f in as_completed(futures):
+                yield (futures[f], *f.result())
+        except BaseException:
+            for f in futures:  # cells not started yet stay for the next run; those running finish
+                f.cancel()
+            raise
+
+
+def _worker_start(threads: int) -> None:
+    """A cell worker: its share of the cores, and no progress bars of its own (the parent has the grid's)."""
+    import os
+
+    os.environ["OMP_NUM_THREADS"] = str(threads)
+    os.environ["TQDM_DISABLE"] = "1"
+    import torch
+
+    torch.set_num_threads(threads)
+    _quiet_libraries()
 
 
 def grid_cells(r: IFEvalBenchRecipe) -> list[tuple]:
@@ -235,9 +302,11 @@ def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path,
     """One cell: ``mpo train``, generation, judging and checking; (seconds per stage, failure or None)."""
     from eval.alpaca import judge_outputs
 
-    timing_file = cell / "timing.json"
-    if timing_file.is_file() and is_done(cell) and (cell / "ifeval.json").is_file():
-        return json.loads(timing_file.read_text()), None
+    import torch
+
+    done = finished_cell(cell)
+    if done is not None:
+        return done, None
     name = f"{_slug(row.label)}-{setting.name}-seed-{k}"
     t0 = time.perf_counter()
     failure = train_cell(row, cell, Path(r.model), data, name, r.seed + k)
@@ -254,8 +323,17 @@ def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path,
     doc = score_outputs(out, held)
     write_json_atomic(cell / "ifeval.json", doc)
     t["judge"] = time.perf_counter() - t0
-    write_json_atomic(timing_file, t)
+    t["torch_threads"] = torch.get_num_threads()
+    write_json_atomic(cell / "timing.json", t)
     return t, None
+
+
+def finished_cell(cell: Path) -> dict | None:
+    """A finished cell's seconds per stage (its ``timing.json``), or None if it has not finished."""
+    timing_file = cell / "timing.json"
+    if timing_file.is_file() and is_done(cell) and (cell / "ifeval.json").is_file():
+        return json.loads(timing_file.read_text())
+    return None
 
 
 def prompt_verdicts(docs: list[dict]) -> list[float]:

@@ -224,6 +224,23 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
     _answer_length_checks(out, capsys)
     _pooling_checks(out, tmp_path, capsys)
     _generation_batch_checks(capsys)
+    _workers_checks(args, out, tmp_path)
+
+
+def _workers_checks(args: list[str], out: Path, tmp_path: Path):
+    """The same grid with --workers 2: its cells trained and judged in two spawned processes, one torch
+    thread each on 2 cores (recorded per cell), the same cells and start row in the table."""
+    import os
+
+    other = tmp_path / "two-workers"
+    assert main([*[a if not a.startswith("output_dir=") else f"output_dir={other}" for a in args], "--workers", "2"]) == 0
+    assert (other / "DONE").is_file()
+    one, two = (json.loads((d / "ifeval.json").read_text()) for d in (out, other))
+    assert set(two["cells"]) == set(one["cells"]) and two["start"] == one["start"] and "partial" not in two
+    assert json.loads((other / "timings.json").read_text())["workers"] == 2
+    threads = max(1, len(os.sched_getaffinity(0)) // 2)
+    for label in ("sft", "dpo"):
+        assert json.loads((other / "cells" / label / "base" / "seed-0" / "timing.json").read_text())["torch_threads"] == threads
 
 
 def _generation_batch_checks(capsys):
