@@ -225,6 +225,17 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
     _pooling_checks(out, tmp_path, capsys)
     _generation_batch_checks(capsys)
     _workers_checks(args, out, tmp_path)
+    _parallel_cells_checks(capsys)
+
+
+def _parallel_cells_checks(capsys):
+    """benchmarks/parallel_cells.py: one process with every core, then two at once, and the ratio."""
+    capsys.readouterr()
+    assert _benchmark("parallel_cells").main(["--workers", "2", "--steps", "1", "--batch", "1", "--length", "8"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    one, two, ratio = (json.loads(x) for x in lines[1:])
+    assert one["processes"] == 1 and two["processes"] == 2 and len(two["seconds_per_step"]) == 2
+    assert ratio["throughput_2_against_1"] == pytest.approx(two["steps_per_second"] / one["steps_per_second"], rel=1e-2)
 
 
 def _workers_checks(args: list[str], out: Path, tmp_path: Path):

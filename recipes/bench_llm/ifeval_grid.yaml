@@ -2,11 +2,11 @@
 # every Table 2 objective, TA-MPO (1)(2)(3), SFT on the chosen answers and the two objectives
 # discovered on the MuJoCo bench (CPO's coefficients, and the learned 1S-MPO), on three settings (the
 # checkers' labels, 30% of them flipped, and a judge biased to length), two seeds, at the quick
-# preset's prompts (120 training, 100 held out): 66 cells, about 10 h on 2 CPU cores (a cell about 7 min
-# on base and noisy, 59 pairs, and 14 on length, 120 pairs).
-# Resumable per cell (run the same command again after an interruption); cells run seed 0 first, and
-# ifeval.md is rewritten after each one (marked partial until DONE).
-#     mpo bench-llm recipes/bench_llm/ifeval_grid.yaml
+# preset's prompts (120 training, 100 held out): 66 cells, about 10 h on 2 CPU cores one cell at a time
+# (about 7 min a cell on base and noisy, 59 pairs, and 14 on length, 120 pairs), about 8 h with two
+# cells at once (--workers 2). Resumable per cell (run the same command again after an interruption);
+# cells run seed 0 first, and ifeval.md is rewritten after each one (marked partial until DONE).
+#     mpo bench-llm recipes/bench_llm/ifeval_grid.yaml --workers 2
 # More prompts, same code: ifeval_grid_large.yaml.
 base: ifeval_quick.yaml
 name: ifeval_grid
