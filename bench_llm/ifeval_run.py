@@ -153,20 +153,20 @@ def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], held: list[dict], greedy,
     """Yields (cell index, seconds per stage, failure or None) as the cells finish. One worker: each cell
     in turn, in this process. More: the finished ones first, then the rest in grid order on a pool of
     ``workers`` processes (spawned, so nothing of this process's torch state is shared), each with
-    ``cores // workers`` torch threads: on 2 cores two one-thread cells do 1.2x the work of one
-    two-thread cell (docs/bench_llm.md), since much of a step is not spread over threads. A cell's
+    ``cores // workers`` torch threads: on 2 cores two one-thread cells do 1.26x the work of one
+    two-thread cell (benchmarks/parallel_cells.py), since much of a step is not spread over threads. A cell's
     numbers depend on its thread count (summation order), which its ``timing.json`` records."""
     if workers == 1:
-        for i, (row, s, k, cell, data) in enumerate(jobs):
-            yield (i, *run_cell(r, row, s, k, cell, data, held, greedy, reference, prompts_file))
+        for i, job in enumerate(jobs):
+            yield (i, *run_cell(r, *job, held, greedy, reference, prompts_file))
         return
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     todo = []
-    for i, (row, s, k, cell, data) in enumerate(jobs):
-        t = finished_cell(cell)
+    for i, job in enumerate(jobs):
+        t = finished_cell(job[3])
         if t is not None:
             yield i, t, None
         else:
@@ -176,8 +176,7 @@ def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], held: list[dict], greedy,
     threads = max(1, len(os.sched_getaffinity(0)) // workers)
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
                              initializer=_worker_start, initargs=(threads,)) as pool:
-        futures = {pool.submit(run_cell, r, *jobs[i][:3], jobs[i][3], jobs[i][4], held, greedy, reference,
-                               prompts_file): i for i in todo}
+        futures = {pool.submit(run_cell, r, *jobs[i], held, greedy, reference, prompts_file): i for i in todo}
         try:
             for f in as_completed(futures):
                 yield (futures[f], *f.result())
