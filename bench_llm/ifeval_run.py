@@ -173,7 +173,13 @@ def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], held: list[dict], greedy,
             todo.append(i)
     if not todo:
         return
-    threads = max(1, len(os.sched_getaffinity(0)) // workers)
+    cores = len(os.sched_getaffinity(0))
+    threads = max(1, cores // workers)
+    if workers > cores:
+        import logging
+
+        logging.getLogger("mpo").warning("--workers %d on %d cores: more cell processes than cores, each slower than "
+                                         "it would be alone (and each holds its own model in memory)", workers, cores)
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
                              initializer=_worker_start, initargs=(threads,)) as pool:
         futures = {pool.submit(run_cell, r, *jobs[i], held, greedy, reference, prompts_file): i for i in todo}
