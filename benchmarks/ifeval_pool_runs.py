@@ -14,7 +14,12 @@ prompts. One run is enough for either.
 
     python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_noisy --setting-against base
 
-Refused (exit 2): a run not finished, runs whose held-out prompts, start-model verdicts, rows, settings
+``--partial`` also takes runs not finished yet (a grid of hours under way), pooling their finished
+cells only, and says so at the top of the table.
+
+    python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_grid --partial --against SFT
+
+Refused (exit 2): a run not finished (without ``--partial``), runs whose held-out prompts, start-model verdicts, rows, settings
 or model differ, or two runs that trained a cell with the same seed.
 """
 
@@ -56,17 +61,24 @@ def main(argv=None) -> int:
     ap.add_argument("--against", metavar="LABEL", help="also each row's paired difference from this row")
     ap.add_argument("--setting-against", metavar="NAME",
                     help="also each row's paired difference between every other setting and this one")
+    ap.add_argument("--partial", action="store_true",
+                    help="also runs not finished yet: their finished cells only (the table says so)")
     args = ap.parse_args(argv)
 
     from bench_llm.ifeval_recipe import load_recipe
-    from bench_llm.ifeval_run import ifeval_markdown, ifeval_table
+    from bench_llm.ifeval_run import finished_cell, ifeval_markdown, ifeval_table
     from bench_llm.run import cell_dir
     from mpo.errors import MPOError
 
-    first, first_key, start, held, scored, trained = None, None, None, None, {}, {}
+    first, first_key, start, held, scored, trained, unfinished = None, None, None, None, {}, {}, []
     for run in map(Path, args.runs):
         if not (run / "DONE").exists():
-            ap.exit(2, f"{run}: not a finished ifeval_bench run (no DONE); run its mpo bench-llm command to the end\n")
+            if not args.partial:
+                ap.exit(2, f"{run}: not a finished ifeval_bench run (no DONE); run its mpo bench-llm command to the "
+                           f"end, or pass --partial to pool its finished cells\n")
+            if not (run / "reference" / "ifeval.json").exists():
+                ap.exit(2, f"{run}: no cell of it has started yet (no reference/ifeval.json)\n")
+            unfinished.append(run.name)
         try:
             r = load_recipe(run / "resolved_recipe.yaml")
         except MPOError as e:
@@ -86,6 +98,8 @@ def main(argv=None) -> int:
                     cell = cell_dir(run, row.label, s.name, k) / "ifeval.json"
                     if not cell.exists():  # a diverged cell: the run's own table leaves it out too
                         continue
+                    if run.name in unfinished and finished_cell(cell.parent) is None:  # still running
+                        continue
                     seed = r.seed + k
                     if seed in trained.setdefault((row.label, s.name), []):
                         ap.exit(2, f"{cell}: training seed {seed} of {row.label} / {s.name} is already pooled\n")
@@ -93,6 +107,10 @@ def main(argv=None) -> int:
                     scored.setdefault((row.label, s.name), []).append(json.loads(cell.read_text()))
     r = dataclasses.replace(first, name="pooled: " + ", ".join(Path(x).name for x in args.runs))
     text = ifeval_markdown(r, ifeval_table(r, start, scored))
+    if unfinished:
+        cells = sum(len(v) for v in trained.values())
+        text = (f"**Partial: {', '.join(unfinished)} not finished; {cells} finished cells pooled, the rest left out.**"
+                f"\n\n" + text)
     seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in trained.items())
     text += f"\nPooled cells: {seeds}.\n"
     labels = list(dict.fromkeys(label for label, _ in scored))

@@ -318,6 +318,12 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     with pytest.raises(SystemExit) as e:
         pool([str(out), str(other)])
     assert e.value.code == 2 and f"{other}: not a finished ifeval_bench run" in capsys.readouterr().err
+    (cell_dir(other, "DPO", "base", 0) / "DONE").unlink()  # a cell still running: left out with --partial
+    assert pool([str(out), str(other), "--partial"]) == 0
+    pooled = capsys.readouterr().out
+    assert pooled.startswith("**Partial: seed1 not finished; 3 finished cells pooled")
+    assert "DPO / base: training seeds [0]" in pooled and "SFT / base: training seeds [0, 1]" in pooled
+    (cell_dir(other, "DPO", "base", 0) / "DONE").touch()
     (other / "DONE").touch()
     prompts = json.loads((other / "prompts.json").read_text())
     (other / "prompts.json").write_text(json.dumps(prompts[1:]))
