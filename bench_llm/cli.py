@@ -1,4 +1,4 @@
-"""``mpo bench-llm RECIPE [key.sub=value ...] [--dry-run] [--workers N]``: the LLM benches (docs/bench_llm.md):
+"""``mpo bench-llm RECIPE [key.sub=value ...] [--dry-run] [--workers N] [--only ROW ...]``: the LLM benches (docs/bench_llm.md):
 ``kind: llm_bench`` (the synthetic task on a scratch model) and ``kind: ifeval_bench`` (a real
 instruct model on verifiable instructions). Light at import time; torch, transformers and
 alpaca_eval load inside the command."""
@@ -24,16 +24,17 @@ def resolved(recipe, source=None):
     return resolve(recipe, source)
 
 
-def run(recipe, source=None, workers: int = 1):
+def run(recipe, source=None, workers: int = 1, only=()):
     if recipe.kind == "ifeval_bench":
         from .ifeval_run import run as run_bench
 
-        return run_bench(recipe, source=source, workers=workers)
-    if workers != 1:
+        return run_bench(recipe, source=source, workers=workers, only=tuple(only))
+    if workers != 1 or only:
         from mpo.errors import ConfigError
 
-        raise ConfigError(f"{source or recipe.name}: --workers {workers}: kind llm_bench runs its cells in one process "
-                          f"(its whole grid takes minutes); drop --workers")
+        flag = "--workers" if workers != 1 else "--only"
+        raise ConfigError(f"{source or recipe.name}: {flag}: kind llm_bench runs its whole grid in one process, in "
+                          f"minutes; drop {flag}")
     from .run import run as run_bench
 
     return run_bench(recipe, source=source)
@@ -41,7 +42,7 @@ def run(recipe, source=None, workers: int = 1):
 
 def cmd_bench_llm(args) -> int:
     return recipe_command("bench_llm.cli:load_recipe", "bench_llm.cli:resolved",
-                          lambda recipe, source: run(recipe, source, workers=args.workers),
+                          lambda recipe, source: run(recipe, source, workers=args.workers, only=args.only or ()),
                           "table.md, cells/; ifeval_bench also ifeval.md")(args)
 
 
@@ -56,5 +57,8 @@ def register(sub) -> None:
     add_recipe_arguments(s, "an LLM bench (kind: llm_bench or ifeval_bench)", "seeds=1, prompts.train=64")
     s.add_argument("--workers", type=positive_int, default=1, metavar="N",
                    help="kind ifeval_bench: train and judge N cells at once, each in its own process with the cores "
-                        "shared out (on 2 cores, 2 workers do about 1.2x the work of 1); resuming with another N is fine")
+                        "shared out (on 2 cores, 2 workers do about 1.26x the work of 1); resuming with another N is fine")
+    s.add_argument("--only", action="append", metavar="ROW", default=None,
+                   help="kind ifeval_bench: train only this row's cells now (a row label, or 'row / setting'; repeat "
+                        "for more); the run stays unfinished until a run without --only does the rest")
     s.set_defaults(fn=cmd_bench_llm)

@@ -31,6 +31,7 @@ A killed run resumes where it stopped: finished cells are skipped.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -45,18 +46,22 @@ from .ifeval_build import build, model_identity, setting_rows
 from .ifeval_recipe import IFEvalBenchRecipe, resolved
 from .run import _quiet_libraries, _slug, cell_dir, train_cell
 
+log = logging.getLogger("mpo.bench_llm")
 ACCURACIES = ("prompt_level_strict", "instruction_level_strict", "prompt_level_loose", "instruction_level_loose")
 
 
-def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1) -> Path:
+def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1, only: tuple[str, ...] = ()) -> Path:
     """The whole chain (module docstring); ``workers`` > 1 trains and generates that many cells at once,
-    each in a process of its own with the CPU's cores shared out (``run_cells``)."""
+    each in a process of its own with the CPU's cores shared out (``run_cells``). ``only`` (rows, or
+    ``row / setting``): train just those cells now; the run stays unfinished (partial tables, no DONE)
+    until a run without it has done the rest."""
     from tqdm.auto import tqdm
 
     from eval.generate import GenerationSettings
     from eval.report import write_report
 
     r = resolved(recipe, source)
+    wanted = select_cells(r, only, source)
     folder, started = start_run(r, "bench-llm", source, name=r.name)
     if not started:
         return folder.path
@@ -99,9 +104,10 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1) 
     cells = grid_cells(r)
     jobs = [(row, s, k, cell_dir(folder.path, row.label, s.name, k), shared.get((row.label, s.name), data_paths[s.name]))
             for row, s, k in cells]
+    now = [i for i, (_, _, _, cell, _) in enumerate(jobs) if wanted[i] or finished_cell(cell) is not None]
     results: dict[int, tuple] = {}  # cell index -> (seconds per stage, failure or None), as cells finish
-    bar = tqdm(total=len(cells), desc="bench-llm cells", unit="cell", dynamic_ncols=True)
-    for i, t, failure in run_cells(r, jobs, held, greedy, reference, prompts_file, workers):
+    bar = tqdm(total=len(now), desc="bench-llm cells", unit="cell", dynamic_ncols=True)
+    for i, t, failure in run_cells(r, jobs, now, held, greedy, reference, prompts_file, workers):
         results[i] = (t, failure)
         row, s, k = cells[i]
         bar.update(1)
@@ -110,6 +116,10 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1) 
             _, _, failed, scored = tally(folder.path, jobs, results)
             write_ifeval_tables(folder, r, start, scored, failed, partial=(len(results), len(cells)))
     bar.close()
+    if len(results) < len(cells):  # --only: the cells asked for are done, the others wait for a whole run
+        log.info("%s: %d of %d cells done; the rest when the same command runs without --only", folder.path,
+                 len(results), len(cells))
+        return folder.path
     cell_dirs, per_cell, failed, scored = tally(folder.path, jobs, results)
     timings["workers"] = workers
     timings["cells"] = per_cell
@@ -148,25 +158,42 @@ def tally(run_dir: Path, jobs: list[tuple], results: dict[int, tuple]) -> tuple[
     return cell_dirs, per_cell, failed, scored
 
 
-def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], held: list[dict], greedy, reference: Path, prompts_file: Path,
-              workers: int = 1):
-    """Yields (cell index, seconds per stage, failure or None) as the cells finish. One worker: each cell
-    in turn, in this process. More: the finished ones first, then the rest in grid order on a pool of
+def select_cells(r: IFEvalBenchRecipe, only: tuple[str, ...], source: str | None = None) -> list[bool]:
+    """For each cell of ``grid_cells(r)``: is it one of ``only`` (row labels, or ``row / setting``; every
+    cell if ``only`` is empty)? An entry that names no row or cell is refused with the rows named."""
+    cells = grid_cells(r)
+    if not only:
+        return [True] * len(cells)
+    names = {row.label for row, _, _ in cells} | {f"{row.label} / {s.name}" for row, s, _ in cells}
+    for name in only:
+        if name not in names:
+            from mpo.errors import ConfigError
+
+            raise ConfigError(f"{source or r.name}: --only {name!r}: no such row or cell; the rows are "
+                              f"{[row.label for row in r.objectives]}, a cell is 'row / setting' "
+                              f"(settings {[x.name for x in r.settings]})")
+    return [row.label in only or f"{row.label} / {s.name}" in only for row, s, _ in cells]
+
+
+def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], indices: list[int], held: list[dict], greedy, reference: Path,
+              prompts_file: Path, workers: int = 1):
+    """Yields (cell index, seconds per stage, failure or None) as the cells ``indices`` of ``jobs``
+    finish. One worker: each cell in turn, in this process. More: the finished ones first, then the rest in grid order on a pool of
     ``workers`` processes (spawned, so nothing of this process's torch state is shared), each with
     ``cores // workers`` torch threads: on 2 cores two one-thread cells do 1.26x the work of one
     two-thread cell (benchmarks/parallel_cells.py), since much of a step is not spread over threads. A cell's
     numbers depend on its thread count (summation order), which its ``timing.json`` records."""
     if workers == 1:
-        for i, job in enumerate(jobs):
-            yield (i, *run_cell(r, *job, held, greedy, reference, prompts_file))
+        for i in indices:
+            yield (i, *run_cell(r, *jobs[i], held, greedy, reference, prompts_file))
         return
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
     todo = []
-    for i, job in enumerate(jobs):
-        t = finished_cell(job[3])
+    for i in indices:
+        t = finished_cell(jobs[i][3])
         if t is not None:
             yield i, t, None
         else:
@@ -176,10 +203,8 @@ def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], held: list[dict], greedy,
     cores = len(os.sched_getaffinity(0))
     threads = max(1, cores // workers)
     if workers > cores:
-        import logging
-
-        logging.getLogger("mpo").warning("--workers %d on %d cores: more cell processes than cores, each slower than "
-                                         "it would be alone (and each holds its own model in memory)", workers, cores)
+        log.warning("--workers %d on %d cores: more cell processes than cores, each slower than it would be alone "
+                    "(and each holds its own model in memory)", workers, cores)
     with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
                              initializer=_worker_start, initargs=(threads,)) as pool:
         futures = {pool.submit(run_cell, r, *jobs[i], held, greedy, reference, prompts_file): i for i in todo}

@@ -190,6 +190,13 @@ def test_bad_recipes_are_refused_before_work(override, message, capsys):
     assert message in err and "ifeval_quick.yaml" in err
 
 
+def test_only_a_row_that_is_not_there_is_refused_before_work(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["bench-llm", str(ROOT / "recipes/bench_llm/ifeval_quick.yaml"), f"output_dir={out}", "--only", "PDO"]) == 2
+    err = capsys.readouterr().err
+    assert "--only 'PDO': no such row or cell; the rows are ['SFT', 'DPO', 'TA-MPO (2)']" in err and not out.exists()
+
+
 # -- the whole chain on the real model ----------------------------------------------------------------------
 
 
@@ -239,19 +246,26 @@ def _parallel_cells_checks(capsys):
 
 
 def _workers_checks(args: list[str], out: Path, tmp_path: Path):
-    """The same grid with --workers 2: its cells trained and judged in two spawned processes, one torch
-    thread each on 2 cores (recorded per cell), the same cells and start row in the table."""
+    """The same grid in two goes: --only DPO (the run left unfinished: a partial table, no DONE), then
+    the rest with --workers 2 (a spawned process, one torch thread on 2 cores, recorded per cell): the
+    same cells and start row as the run in one go."""
     import os
 
-    other = tmp_path / "two-workers"
-    assert main([*[a if not a.startswith("output_dir=") else f"output_dir={other}" for a in args], "--workers", "2"]) == 0
+    import torch
+
+    other = tmp_path / "two-goes"
+    again = [a if not a.startswith("output_dir=") else f"output_dir={other}" for a in args]
+    assert main([*again, "--only", "DPO"]) == 0
+    assert not (other / "DONE").exists() and not (other / "cells" / "sft").exists()
+    assert (other / "ifeval.md").read_text().startswith("**Partial: 1 of 2 cells done")
+    assert main([*again, "--workers", "2"]) == 0
     assert (other / "DONE").is_file()
     one, two = (json.loads((d / "ifeval.json").read_text()) for d in (out, other))
     assert set(two["cells"]) == set(one["cells"]) and two["start"] == one["start"] and "partial" not in two
     assert json.loads((other / "timings.json").read_text())["workers"] == 2
-    threads = max(1, len(os.sched_getaffinity(0)) // 2)
-    for label in ("sft", "dpo"):
-        assert json.loads((other / "cells" / label / "base" / "seed-0" / "timing.json").read_text())["torch_threads"] == threads
+    threads = {label: json.loads((other / "cells" / label / "base" / "seed-0" / "timing.json").read_text())["torch_threads"]
+               for label in ("sft", "dpo")}
+    assert threads == {"sft": max(1, len(os.sched_getaffinity(0)) // 2), "dpo": torch.get_num_threads()}
 
 
 def _generation_batch_checks(capsys):
