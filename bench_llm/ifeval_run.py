@@ -430,6 +430,14 @@ def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
                   "prompts). Gain: its difference from the start model, paired by prompt (each prompt's verdict "
                   "averaged over seeds), mean ± SE over prompts. Inst: instruction level; loose: lm-eval's loose "
                   "rules. Checkers: lm-eval's IFEval instructions."]
+    if len(t["settings"]) > 1:  # the wide table's gains alone, one column a setting
+        lines += ["", "Gain over the start model (prompt strict, points, paired by prompt; seeds in brackets):", "",
+                  "| objective | " + " | ".join(t["settings"]) + " |", "|" + " --- |" * (len(t["settings"]) + 1)]
+        for label in t["rows"]:
+            cells = [t["cells"].get(label, {}).get(x) for x in t["settings"]]
+            lines.append(f"| {label} | " + " | ".join(
+                "-" if c is None else f"{c['gain']['mean']:+.1f} ± {c['gain']['se'] or 0:.1f} ({c['seeds']})"
+                for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
 

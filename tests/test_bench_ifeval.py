@@ -394,6 +394,7 @@ def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tm
     assert table["partial"] == {"cells_done": 3, "cells": 66, "fewer_seeds": ["DPO / base"]}
     assert table["cells"]["SFT"]["base"]["gain"]["mean"] == 37.5 and "| IPO | - | - |" in text  # not run yet: -
     assert (tmp_path / "gains.png").stat().st_size > 1000
+    assert "| objective | base | noisy-0.3 | length |" in text and "| SFT | +37.5 ± 23.9 (2) | - | - |" in text
     write_ifeval_tables(folder, r, start, scored, [])  # the end: the same table, nothing said partial
     assert "Partial" not in (tmp_path / "ifeval.md").read_text()
     assert "partial" not in json.loads((tmp_path / "ifeval.json").read_text())
