@@ -221,12 +221,25 @@ def _worker_start(threads: int) -> None:
     """A cell worker: its share of the cores, and no progress bars of its own (the parent has the grid's)."""
     import os
 
+    _die_with_parent()
     os.environ["OMP_NUM_THREADS"] = str(threads)
     os.environ["TQDM_DISABLE"] = "1"
     import torch
 
     torch.set_num_threads(threads)
     _quiet_libraries()
+
+
+def _die_with_parent() -> None:
+    """Linux: this process gets SIGTERM when the grid's process ends, however it ends (a plain ``kill``
+    of the parent reaches no worker otherwise, and each would train on with nothing to report to)."""
+    import ctypes
+    import signal
+
+    try:
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):  # not Linux: Ctrl-C still reaches the workers (one process group)
+        pass
 
 
 def grid_cells(r: IFEvalBenchRecipe) -> list[tuple]:
