@@ -150,6 +150,18 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> IFEvalBenchRecipe
     return r
 
 
+def sft_row(r: IFEvalBenchRecipe) -> str | None:
+    """The label of the first row that trains SFT on the chosen answers alone (every stage ``kind: sft``):
+    the row the tables compare every preference objective with (goal (c)); None if the grid has none."""
+    from llm.recipe import load_recipe as load_llm
+
+    for row in r.objectives:
+        llm = load_llm(row.recipe, [*row.overrides, f"model.name_or_path={r.model}"])
+        if all(stage.kind == "sft" for stage in llm.stages):
+            return row.label
+    return None
+
+
 def resolved(r: IFEvalBenchRecipe, source: str | None = None) -> IFEvalBenchRecipe:
     name = default_name(r.name, source, "ifeval_bench")
     return dataclasses.replace(r, name=name, output_dir=r.output_dir or f"runs/bench_llm/{name}")

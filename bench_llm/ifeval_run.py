@@ -43,7 +43,7 @@ from mpo.statistics import mean_se
 
 from .build import outputs, write_jsonl
 from .ifeval_build import build, model_identity, setting_rows
-from .ifeval_recipe import IFEvalBenchRecipe, resolved
+from .ifeval_recipe import IFEvalBenchRecipe, resolved, sft_row
 from .run import _quiet_libraries, _slug, cell_dir, train_cell
 
 log = logging.getLogger("mpo.bench_llm")
@@ -104,11 +104,20 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1, 
     cells = grid_cells(r)
     jobs = [(row, s, k, cell_dir(folder.path, row.label, s.name, k), shared.get((row.label, s.name), data_paths[s.name]))
             for row, s, k in cells]
-    now = [i for i, (_, _, _, cell, _) in enumerate(jobs) if wanted[i] or finished_cell(cell) is not None]
-    results: dict[int, tuple] = {}  # cell index -> (seconds per stage, failure or None), as cells finish
-    bar = tqdm(total=len(now), desc="bench-llm cells", unit="cell", dynamic_ncols=True)
-    for i, t, failure in run_cells(r, jobs, now, held, greedy, reference, prompts_file, workers):
-        results[i] = (t, failure)
+    results: dict[int, tuple] = {}  # cell index -> (seconds per stage, failure or None, ifeval.json), as cells finish
+    for i, (_, _, _, cell, _) in enumerate(jobs):  # a resumed run: what earlier runs finished, read once
+        t = finished_cell(cell)
+        if t is not None:
+            results[i] = (t, None, json.loads((cell / "ifeval.json").read_text()))
+    todo = [i for i in range(len(jobs)) if wanted[i] and i not in results]
+    bar = tqdm(total=len(results) + len(todo), initial=len(results), desc="bench-llm cells", unit="cell",
+               dynamic_ncols=True)
+    if results and len(results) < len(cells):
+        _, _, failed, scored = tally(folder.path, jobs, results)
+        write_ifeval_tables(folder, r, start, scored, failed, partial=(len(results), len(cells)))
+    for i, t, failure in run_cells(r, jobs, todo, held, greedy, reference, prompts_file, workers):
+        cell = jobs[i][3]
+        results[i] = (t, failure, None if failure is not None else json.loads((cell / "ifeval.json").read_text()))
         row, s, k = cells[i]
         bar.update(1)
         bar.set_postfix_str(f"{row.label} / {s.name} / seed {k} done")
@@ -143,18 +152,19 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1, 
 
 
 def tally(run_dir: Path, jobs: list[tuple], results: dict[int, tuple]) -> tuple[list, list, list, dict]:
-    """The finished cells in grid order, whatever order they finished in: (cell folders, seconds per
-    stage, diverged cells, {(row label, setting): [ifeval.json of each seed]})."""
+    """The finished cells (``results``: index -> (seconds per stage, failure or None, ifeval.json)) in grid
+    order, whatever order they finished in: (cell folders, seconds per stage, diverged cells,
+    {(row label, setting): [ifeval.json of each seed]})."""
     cell_dirs, per_cell, failed, scored = [], [], [], {}
     for i in sorted(results):
-        (row, s, k, cell, _), (t, failure) = jobs[i], results[i]
+        (row, s, k, cell, _), (t, failure, doc) = jobs[i], results[i]
         where = str(cell.relative_to(run_dir))
         if failure is not None:  # a diverged run is a result of the bench: recorded, the grid goes on
             failed.append({"cell": where, "objective": row.label, "setting": s.name, "seed": k, **failure})
             continue
         per_cell.append({"cell": where, **t})
         cell_dirs.append(str(cell))
-        scored.setdefault((row.label, s.name), []).append(json.loads((cell / "ifeval.json").read_text()))
+        scored.setdefault((row.label, s.name), []).append(doc)
     return cell_dirs, per_cell, failed, scored
 
 
@@ -177,12 +187,13 @@ def select_cells(r: IFEvalBenchRecipe, only: tuple[str, ...], source: str | None
 
 def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], indices: list[int], held: list[dict], greedy, reference: Path,
               prompts_file: Path, workers: int = 1):
-    """Yields (cell index, seconds per stage, failure or None) as the cells ``indices`` of ``jobs``
-    finish. One worker: each cell in turn, in this process. More: the finished ones first, then the rest in grid order on a pool of
-    ``workers`` processes (spawned, so nothing of this process's torch state is shared), each with
-    ``cores // workers`` torch threads: on 2 cores two one-thread cells do 1.26x the work of one
-    two-thread cell (benchmarks/parallel_cells.py), since much of a step is not spread over threads. A cell's
-    numbers depend on its thread count (summation order), which its ``timing.json`` records."""
+    """Trains the cells ``indices`` of ``jobs`` (none finished: ``run`` reads those back) and yields (cell
+    index, seconds per stage, failure or None) as each finishes. One worker: each cell in turn, in this
+    process. More: in grid order on a pool of ``workers`` processes (spawned, so nothing of this
+    process's torch state is shared), each with ``cores // workers`` torch threads: on 2 cores two
+    one-thread cells do 1.26x the work of one two-thread cell (benchmarks/parallel_cells.py), since much
+    of a step is not spread over threads. A cell's numbers depend on its thread count (summation
+    order), which its ``timing.json`` records."""
     if workers == 1:
         for i in indices:
             yield (i, *run_cell(r, *jobs[i], held, greedy, reference, prompts_file))
@@ -191,13 +202,7 @@ def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], indices: list[int], held:
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    todo = []
-    for i in indices:
-        t = finished_cell(jobs[i][3])
-        if t is not None:
-            yield i, t, None
-        else:
-            todo.append(i)
+    todo = list(indices)
     if not todo:
         return
     cores = len(os.sched_getaffinity(0))
@@ -347,9 +352,6 @@ def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path,
 
     import torch
 
-    done = finished_cell(cell)
-    if done is not None:
-        return done, None
     name = f"{_slug(row.label)}-{setting.name}-seed-{k}"
     t0 = time.perf_counter()
     failure = train_cell(row, cell, Path(r.model), data, name, r.seed + k)
@@ -392,8 +394,10 @@ def paired_difference(docs: list[dict], baseline: list[dict]) -> list[float]:
 
 def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
     """Per row and setting: each accuracy's mean over seeds (± SE over seeds; with one seed, the SE over
-    prompts), and the gain in prompt-level strict accuracy over the start model, paired by prompt (each
-    prompt's verdict averaged over seeds, minus the start model's; mean ± SE over prompts)."""
+    prompts), the gain in prompt-level strict accuracy over the start model, paired by prompt (each
+    prompt's verdict averaged over seeds, minus the start model's; mean ± SE over prompts), and the same
+    difference from the SFT row's cell on that setting (``against_sft``), where the grid has one."""
+    sft = sft_row(r)
     cells = {}
     for (label, setting), docs in scored.items():
         cell = {"seeds": len(docs)}
@@ -407,9 +411,12 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
         unseen = [d for d, u in zip(diff, start["held_out_pair"]) if u]
         cell["gain"] = {"mean": m, "se": se, "n": len(diff),
                         "held_out_pairs": mean_se(unseen)[0] if unseen else None, "n_held_out_pairs": len(unseen)}
+        if sft is not None and label != sft and (sft, setting) in scored:
+            m, se = mean_se(paired_difference(docs, scored[(sft, setting)]))
+            cell["against_sft"] = {"mean": m, "se": se, "sft_seeds": len(scored[(sft, setting)])}
         cells.setdefault(label, {})[setting] = cell
     return {"start": start["accuracies"], "rows": [row.label for row in r.objectives],
-            "settings": [s.name for s in r.settings], "cells": cells, "model": r.model,
+            "settings": [s.name for s in r.settings], "cells": cells, "model": r.model, "sft_row": sft,
             "held_out_prompts": len(start["prompt_strict"])}
 
 
@@ -451,6 +458,18 @@ def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
             lines.append(f"| {label} | " + " | ".join(
                 "-" if c is None else f"{c['gain']['mean']:+.1f} ± {c['gain']['se'] or 0:.1f} ({c['seeds']})"
                 for c in cells) + " |")
+    sft = t.get("sft_row")
+    if sft is not None and any("against_sft" in c for row in t["cells"].values() for c in row.values()):
+        lines += ["", f"Against {sft} on the chosen answers: each row's prompt strict minus {sft}'s on the same setting "
+                      f"(points, paired by prompt; each side's seeds averaged, the row's in brackets):", "",
+                  "| objective | " + " | ".join(t["settings"]) + " |", "|" + " --- |" * (len(t["settings"]) + 1)]
+        for label in t["rows"]:
+            if label == sft:
+                continue
+            cells = [t["cells"].get(label, {}).get(x) for x in t["settings"]]
+            lines.append(f"| {label} | " + " | ".join(
+                "-" if c is None or "against_sft" not in c else
+                f"{c['against_sft']['mean']:+.1f} ± {c['against_sft']['se'] or 0:.1f} ({c['seeds']})" for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -395,6 +395,10 @@ def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tm
     assert table["cells"]["SFT"]["base"]["gain"]["mean"] == 37.5 and "| IPO | - | - |" in text  # not run yet: -
     assert (tmp_path / "gains.png").stat().st_size > 1000
     assert "| objective | base | noisy-0.3 | length |" in text and "| SFT | +37.5 ± 23.9 (2) | - | - |" in text
+    # goal (c): every other row against the SFT row on the same setting, paired by prompt (SFT's seeds averaged)
+    assert table["sft_row"] == "SFT" and table["cells"]["DPO"]["base"]["against_sft"]["sft_seeds"] == 2
+    assert "Against SFT on the chosen answers" in text and "| DPO | -12.5 ± 31.5 (1) | - | - |" in text
+    assert "against_sft" not in table["cells"]["SFT"]["base"]
     write_ifeval_tables(folder, r, start, scored, [])  # the end: the same table, nothing said partial
     assert "Partial" not in (tmp_path / "ifeval.md").read_text()
     assert "partial" not in json.loads((tmp_path / "ifeval.json").read_text())
