@@ -202,17 +202,16 @@ def run_cells(r: IFEvalBenchRecipe, jobs: list[tuple], indices: list[int], held:
     import os
     from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    todo = list(indices)
-    if not todo:
+    if not indices:
         return
     cores = len(os.sched_getaffinity(0))
     threads = max(1, cores // workers)
     if workers > cores:
         log.warning("--workers %d on %d cores: more cell processes than cores, each slower than it would be alone "
                     "(and each holds its own model in memory)", workers, cores)
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=multiprocessing.get_context("spawn"),
+    with ProcessPoolExecutor(max_workers=min(workers, len(indices)), mp_context=multiprocessing.get_context("spawn"),
                              initializer=_worker_start, initargs=(threads,)) as pool:
-        futures = {pool.submit(run_cell, r, *jobs[i], held, greedy, reference, prompts_file): i for i in todo}
+        futures = {pool.submit(run_cell, r, *jobs[i], held, greedy, reference, prompts_file): i for i in indices}
         try:
             for f in as_completed(futures):
                 yield (futures[f], *f.result())
