@@ -154,7 +154,7 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1, 
 def tally(run_dir: Path, jobs: list[tuple], results: dict[int, tuple]) -> tuple[list, list, list, dict]:
     """The finished cells (``results``: index -> (seconds per stage, failure or None, ifeval.json)) in grid
     order, whatever order they finished in: (cell folders, seconds per stage, diverged cells,
-    {(row label, setting): [ifeval.json of each seed]})."""
+    {(row label, setting): {seed index: its ifeval.json}})."""
     cell_dirs, per_cell, failed, scored = [], [], [], {}
     for i in sorted(results):
         (row, s, k, cell, _), (t, failure, doc) = jobs[i], results[i]
@@ -164,7 +164,7 @@ def tally(run_dir: Path, jobs: list[tuple], results: dict[int, tuple]) -> tuple[
             continue
         per_cell.append({"cell": where, **t})
         cell_dirs.append(str(cell))
-        scored.setdefault((row.label, s.name), []).append(doc)
+        scored.setdefault((row.label, s.name), {})[k] = doc
     return cell_dirs, per_cell, failed, scored
 
 
@@ -391,14 +391,27 @@ def paired_difference(docs: list[dict], baseline: list[dict]) -> list[float]:
     return [100 * (a - b) for a, b in zip(prompt_verdicts(docs), prompt_verdicts(baseline), strict=True)]
 
 
+def paired_at_shared_seeds(a: dict, b: dict) -> tuple[list[float], int] | None:
+    """``a`` minus ``b`` (each {seed: ifeval.json}) per held-out prompt, at the seeds both have (each
+    side's verdicts averaged over them), and how many; None if they share none. Rows trained at the same
+    seed share its minibatch order and so part of its effect on the model: pairing them at other seeds
+    (a partial grid, a diverged cell) would count that effect as a difference between the objectives."""
+    shared = sorted(set(a) & set(b))
+    if not shared:
+        return None
+    return paired_difference([a[k] for k in shared], [b[k] for k in shared]), len(shared)
+
+
 def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
     """Per row and setting: each accuracy's mean over seeds (± SE over seeds; with one seed, the SE over
     prompts), the gain in prompt-level strict accuracy over the start model, paired by prompt (each
     prompt's verdict averaged over seeds, minus the start model's; mean ± SE over prompts), and the same
-    difference from the SFT row's cell on that setting (``against_sft``), where the grid has one."""
+    difference from the SFT row's cell on that setting at the seeds both have (``against_sft``), where the
+    grid has one. ``scored``: {(row label, setting): {seed: ifeval.json}}."""
     sft = sft_row(r)
     cells = {}
-    for (label, setting), docs in scored.items():
+    for (label, setting), by_seed in scored.items():
+        docs = list(by_seed.values())
         cell = {"seeds": len(docs)}
         for acc in ACCURACIES:
             vals = [d["accuracies"][acc]["accuracy"] for d in docs]
@@ -410,9 +423,11 @@ def ifeval_table(r: IFEvalBenchRecipe, start: dict, scored: dict) -> dict:
         unseen = [d for d, u in zip(diff, start["held_out_pair"]) if u]
         cell["gain"] = {"mean": m, "se": se, "n": len(diff),
                         "held_out_pairs": mean_se(unseen)[0] if unseen else None, "n_held_out_pairs": len(unseen)}
-        if sft is not None and label != sft and (sft, setting) in scored:
-            m, se = mean_se(paired_difference(docs, scored[(sft, setting)]))
-            cell["against_sft"] = {"mean": m, "se": se, "sft_seeds": len(scored[(sft, setting)])}
+        paired = (paired_at_shared_seeds(by_seed, scored[(sft, setting)])
+                  if sft is not None and label != sft and (sft, setting) in scored else None)
+        if paired is not None:
+            m, se = mean_se(paired[0])
+            cell["against_sft"] = {"mean": m, "se": se, "seeds": paired[1]}
         cells.setdefault(label, {})[setting] = cell
     return {"start": start["accuracies"], "rows": [row.label for row in r.objectives],
             "settings": [s.name for s in r.settings], "cells": cells, "model": r.model, "sft_row": sft,
@@ -460,7 +475,8 @@ def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
     sft = t.get("sft_row")
     if sft is not None and any("against_sft" in c for row in t["cells"].values() for c in row.values()):
         lines += ["", f"Against {sft} on the chosen answers: each row's prompt strict minus {sft}'s on the same setting "
-                      f"(points, paired by prompt; each side's seeds averaged, the row's in brackets):", "",
+                      f"(points, paired by prompt at the seeds both have, each side's verdicts averaged over them; "
+                      f"how many in brackets):", "",
                   "| objective | " + " | ".join(t["settings"]) + " |", "|" + " --- |" * (len(t["settings"]) + 1)]
         for label in t["rows"]:
             if label == sft:
@@ -468,7 +484,8 @@ def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
             cells = [t["cells"].get(label, {}).get(x) for x in t["settings"]]
             lines.append(f"| {label} | " + " | ".join(
                 "-" if c is None or "against_sft" not in c else
-                f"{c['against_sft']['mean']:+.1f} ± {c['against_sft']['se'] or 0:.1f} ({c['seeds']})" for c in cells) + " |")
+                f"{c['against_sft']['mean']:+.1f} ± {c['against_sft']['se'] or 0:.1f} ({c['against_sft']['seeds']})"
+                for c in cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -501,7 +518,7 @@ def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict)
                              squeeze=False, sharey=True)
     h = 0.8 / (len(labels) + 1)
     for ax, setting in zip(axes[0], settings):
-        series = [("start model", base)] + [(lab, shares(scored[(lab, setting)])) for lab in labels
+        series = [("start model", base)] + [(lab, shares(scored[(lab, setting)].values())) for lab in labels
                                             if (lab, setting) in scored]
         for j, (lab, sh) in enumerate(series):
             ys = [i + (j - len(series) / 2) * h for i in range(len(types))]

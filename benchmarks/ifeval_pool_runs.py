@@ -6,11 +6,12 @@ model paired by prompt (each prompt's verdict averaged over the pooled seeds).
     python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_corrected runs/bench_llm/ifeval_quick_corrected_seed1
     python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_corrected_six --against "TA-MPO (2)"
 
-``--against LABEL`` adds every other row's difference from that row, paired by prompt (prompt-level
-strict, points, mean ± SE over prompts): the comparison between two objectives, not each one's against
-the start model. ``--setting-against NAME`` adds each row's difference between every other setting and
-that one, the same way: what a setting (noisy labels, say) costs each objective on the same held-out
-prompts. One run is enough for either.
+``--against LABEL`` adds every other row's difference from that row, paired by prompt at the training
+seeds both have (prompt-level strict, points, mean ± SE over prompts; rows trained at one seed share its
+minibatch order): the comparison between two objectives, not each one's against the start model.
+``--setting-against NAME`` adds each row's difference between every other setting and that one, the
+same way: what a setting (noisy labels, say) costs each objective on the same held-out prompts. One run
+is enough for either.
 
     python benchmarks/ifeval_pool_runs.py runs/bench_llm/ifeval_quick_noisy --setting-against base
 
@@ -36,21 +37,24 @@ sys.path.insert(0, str(ROOT))
 
 
 def paired_against(scored: dict, *, row: str | None = None, setting: str | None = None) -> list[str]:
-    """One line per (row, setting) of ``scored`` (-> the cells' ifeval.json documents): its prompt-level
-    strict difference, paired by prompt, from ``row``'s cells on the same setting, or (``setting``
-    given instead) from the same row's cells on ``setting``."""
-    from bench_llm.ifeval_run import paired_difference
+    """One line per (row, setting) of ``scored`` (-> {training seed: the cell's ifeval.json}): its
+    prompt-level strict difference, paired by prompt at the seeds both sides have, from ``row``'s cells
+    on the same setting, or (``setting`` given instead) from the same row's cells on ``setting``."""
+    from bench_llm.ifeval_run import paired_at_shared_seeds
     from mpo.statistics import mean_se
 
     if (row is None) == (setting is None):
         raise ValueError("paired_against: give exactly one of row and setting")
     lines = []
-    for (label, s), docs in scored.items():
+    for (label, s), by_seed in scored.items():
         base = (row, s) if row is not None else (label, setting)
-        if base != (label, s) and base in scored:
-            m, se = mean_se(paired_difference(docs, scored[base]))
+        paired = paired_at_shared_seeds(by_seed, scored[base]) if base != (label, s) and base in scored else None
+        if paired is not None:
+            m, se = mean_se(paired[0])
             name = f"{label} / {s}" if row is not None else f"{label}: {s} against {setting}"
-            lines.append(f"- {name}: {m:+.1f} ± {se:.1f}")
+            n = paired[1]
+            seeds = "" if n == len(by_seed) == len(scored[base]) else f" ({n} shared seed{'s' * (n > 1)})"
+            lines.append(f"- {name}: {m:+.1f} ± {se:.1f}{seeds}")
     return lines
 
 
@@ -70,7 +74,7 @@ def main(argv=None) -> int:
     from bench_llm.run import cell_dir
     from mpo.errors import MPOError
 
-    first, first_key, start, held, scored, trained, unfinished = None, None, None, None, {}, {}, []
+    first, first_key, start, held, scored, unfinished = None, None, None, None, {}, []
     for run in map(Path, args.runs):
         if not (run / "DONE").exists():
             if not args.partial:
@@ -100,18 +104,17 @@ def main(argv=None) -> int:
                         continue
                     if run.name in unfinished and finished_cell(cell.parent) is None:  # still running
                         continue
-                    seed = r.seed + k
-                    if seed in trained.setdefault((row.label, s.name), []):
+                    seed, by_seed = r.seed + k, scored.setdefault((row.label, s.name), {})
+                    if seed in by_seed:
                         ap.exit(2, f"{cell}: training seed {seed} of {row.label} / {s.name} is already pooled\n")
-                    trained[(row.label, s.name)].append(seed)
-                    scored.setdefault((row.label, s.name), []).append(json.loads(cell.read_text()))
+                    by_seed[seed] = json.loads(cell.read_text())
     r = dataclasses.replace(first, name="pooled: " + ", ".join(Path(x).name for x in args.runs))
     text = ifeval_markdown(r, ifeval_table(r, start, scored))
     if unfinished:
-        cells = sum(len(v) for v in trained.values())
+        cells = sum(len(v) for v in scored.values())
         text = (f"**Partial: {', '.join(unfinished)} not finished; {cells} finished cells pooled, the rest left out.**"
                 f"\n\n" + text)
-    seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in trained.items())
+    seeds = "; ".join(f"{label} / {s}: training seeds {sorted(v)}" for (label, s), v in scored.items())
     text += f"\nPooled cells: {seeds}.\n"
     labels = list(dict.fromkeys(label for label, _ in scored))
     if args.against:

@@ -358,7 +358,7 @@ def _benchmark(name: str):
 
 def test_paired_against_a_row_compares_within_a_setting_and_against_a_setting_within_a_row():
     paired_against = _benchmark("ifeval_pool_runs").paired_against
-    v = lambda *xs: [{"prompt_strict": list(xs)}]  # noqa: E731
+    v = lambda *xs: {0: {"prompt_strict": list(xs)}}  # noqa: E731 (one cell at training seed 0)
     scored = {("SFT", "base"): v(1, 0, 1, 0), ("DPO", "base"): v(1, 1, 1, 0),
               ("SFT", "noisy"): v(0, 0, 1, 0), ("DPO", "noisy"): v(1, 1, 0, 0)}
     assert paired_against(scored, row="SFT") == ["- DPO / base: +25.0 ± 25.0", "- DPO / noisy: +25.0 ± 47.9"]
@@ -367,6 +367,10 @@ def test_paired_against_a_row_compares_within_a_setting_and_against_a_setting_wi
     assert paired_against({("SFT", "base"): v(1, 0)}, setting="noisy") == []  # nothing to pair with
     with pytest.raises(ValueError):
         paired_against(scored, row="SFT", setting="base")
+    # rows pair at the training seeds both have: DPO's seed 1 is left out while SFT has seed 0 only
+    two = {**scored, ("DPO", "base"): {0: {"prompt_strict": [1, 1, 1, 0]}, 1: {"prompt_strict": [0, 0, 0, 0]}}}
+    assert paired_against(two, row="SFT")[0] == "- DPO / base: +25.0 ± 25.0 (1 shared seed)"
+    assert paired_against({("SFT", "base"): v(1, 0), ("DPO", "base"): {1: {"prompt_strict": [1, 1]}}}, row="SFT") == []
 
 
 def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tmp_path):
@@ -384,8 +388,8 @@ def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tm
                                                                    "prompt_level_loose", "instruction_level_loose")}
     doc = lambda *xs: {"accuracies": acc, "prompt_strict": list(xs), "held_out_pair": [False] * len(xs)}  # noqa: E731
     start = doc(False, False, True, True)
-    scored = {("SFT", "base"): [doc(True, False, True, True), doc(True, True, True, True)],
-              ("DPO", "base"): [doc(True, True, True, False)]}
+    scored = {("SFT", "base"): {0: doc(True, False, True, True), 1: doc(True, True, True, True)},
+              ("DPO", "base"): {0: doc(True, True, True, False)}}
     folder = RunFolder(tmp_path)
     write_ifeval_tables(folder, r, start, scored, [], partial=(3, 66))
     text = (tmp_path / "ifeval.md").read_text()
@@ -395,9 +399,11 @@ def test_a_grid_runs_seed_zero_first_and_its_table_says_partial_until_the_end(tm
     assert table["cells"]["SFT"]["base"]["gain"]["mean"] == 37.5 and "| IPO | - | - |" in text  # not run yet: -
     assert (tmp_path / "gains.png").stat().st_size > 1000
     assert "| objective | base | noisy-0.3 | length |" in text and "| SFT | +37.5 ± 23.9 (2) | - | - |" in text
-    # goal (c): every other row against the SFT row on the same setting, paired by prompt (SFT's seeds averaged)
-    assert table["sft_row"] == "SFT" and table["cells"]["DPO"]["base"]["against_sft"]["sft_seeds"] == 2
-    assert "Against SFT on the chosen answers" in text and "| DPO | -12.5 ± 31.5 (1) | - | - |" in text
+    # goal (c): every other row against the SFT row on the same setting, paired by prompt at the seeds both
+    # have (DPO's seed 0 against SFT's seed 0 alone: +0 on prompts 1, 3, +1 on 2, -1 on 4)
+    assert table["sft_row"] == "SFT" and table["cells"]["DPO"]["base"]["against_sft"]["seeds"] == 1
+    assert table["cells"]["DPO"]["base"]["against_sft"]["mean"] == 0.0
+    assert "Against SFT on the chosen answers" in text and "| DPO | +0.0 ± 40.8 (1) | - | - |" in text
     assert "against_sft" not in table["cells"]["SFT"]["base"]
     write_ifeval_tables(folder, r, start, scored, [])  # the end: the same table, nothing said partial
     assert "Partial" not in (tmp_path / "ifeval.md").read_text()
