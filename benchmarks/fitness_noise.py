@@ -22,6 +22,9 @@ Printed (one JSON line; ``--out`` also writes it):
   rank-shaped ES update sees), per-pair keys (today) against all members sharing one key (the
   ``fitness.common_seeds`` scheme; ``--schemes pair`` trains only the first, half the agents);
 * seconds per agent trained and per episode evaluated, so each option's signal per second;
+* ``pairs.repeat_agreement``: the ES gradient estimated once per repeat from the same K directions,
+  the cosine between the estimates and the correlation of the differences between repeats (the SNR
+  read a second way, with an interval that narrows with K: ``-K 64 -S 2`` measures it to about +-0.25);
 * ``gradient_field_change``: how much a perturbation changes what the inner loop is told, the
   relative change |grad L(x0 + sigma eps) - grad L(x0)| / |grad L(x0)| of the objective's gradient in
   the training pairs' log-likelihoods under the start (``--gradient-only`` prints just this, in seconds).
@@ -70,6 +73,31 @@ def pair_snr(d: np.ndarray) -> dict:
         lo, hi = (max((F / stats.f.ppf(q, *df) - 1) / S, 0.0) for q in (0.975, 0.025))
         out |= {"F": F, "p_no_signal": float(stats.f.sf(F, *df)), "snr_95": [float(lo), float(hi)]}
     return out
+
+
+def repeat_agreement(d: np.ndarray, eps: np.ndarray) -> dict:
+    """d (K directions, S repeats), eps (K, dim): the ES gradient measured S times at one point.
+
+    Each repeat's estimate is ``g_s = sum_k d_ks eps_k / K`` (the same directions, new keys and starts),
+    so their cosine says whether one search step's direction would survive a second draw of the noise.
+    The correlation of the K differences between repeats is the intra-class correlation, snr / (1 + snr),
+    with a Fisher-z 95% interval: another reading of the SNR than the ANOVA's, and with many directions
+    a narrow one."""
+    K, S = d.shape
+    pairs = [(s, t) for s in range(S) for t in range(s + 1, S)]
+    g = d.T @ eps / K  # (S, dim)
+    cos = [float(g[s] @ g[t] / (np.linalg.norm(g[s]) * np.linalg.norm(g[t]))) for s, t in pairs]
+    r = float(np.mean([np.corrcoef(d[:, s], d[:, t])[0, 1] for s, t in pairs]))
+    half = 1.96 / np.sqrt(max(K - 3, 1))
+    lo, hi = (float(np.tanh(np.arctanh(np.clip(r, -0.999, 0.999)) + h)) for h in (-half, half))
+
+    def snr(c):
+        return max(c, 0.0) / (1 - c) if c < 1 else float("inf")
+
+    return {"gradient_cosine": float(np.mean(cos)), "correlation": r, "correlation_95": [lo, hi],
+            "snr": snr(r), "snr_95": [snr(lo), snr(hi)],
+            # two independent dim-dimensional directions: the cosine's sd with no signal at all
+            "cosine_sd_no_signal": float(1 / np.sqrt(eps.shape[1]))}
 
 
 def gradient_field_change(space, x0, sigma, logps, lengths, eps) -> list[float]:
@@ -178,6 +206,7 @@ def main(argv=None) -> int:
                 "snr_per_second": (signal / n) / cost if n > 0 else None}
 
     # Checked directly: m agents per member = the mean over m repeats (disjoint groups; needs S >= 2m).
+    agreement = [repeat_agreement(d[a].T, eps) for a in range(2)] if S >= 2 else None
     direct = {m: pair_snr(np.stack([d[0, i * m : (i + 1) * m].mean(0) for i in range(S // m)]).T)["snr"]
               for m in range(1, S // 2 + 1)}
     rank = {scheme: float(np.mean([spearman(fit[0, i, s, :2 * K], fit[0, i, t, :2 * K])
@@ -193,7 +222,9 @@ def main(argv=None) -> int:
                   "noise_sd_evaluation": d_eval**0.5, "noise_sd_training": d_train**0.5,
                   "snr": signal / noise if noise > 0 else None,
                   "predicted": [predicted(m, e) for m in (1, 2, 4) for e in sorted({E // 2 or 1, E, 2 * E, 5 * E})],
-                  "direct_mean_of_repeats": direct},
+                  "direct_mean_of_repeats": direct,
+                  # per evaluation set: the gradient estimated S times at x0 (repeat_agreement)
+                  "repeat_agreement": agreement},
         "rank_agreement": rank, "gradient_field_change": field_change,
         "train_s_per_agent": round(train_per_agent, 3), "eval_s_per_episode": round(eval_per_episode, 4),
         "train_s": round(train_s, 1), "eval_s": round(eval_s, 1), "diverged": failed,

@@ -513,6 +513,31 @@ def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is
     assert np.median(widths) > 0.2  # 6 directions x 3 repeats cannot resolve a small SNR
 
 
+def test_fitness_noise_repeat_agreement_recovers_the_snr_and_the_gradient_direction():
+    """Two repeats of K antithetic differences with a known SNR: the correlation between repeats is
+    snr / (1 + snr) within its interval, and the two gradient estimates point the same way; with no
+    signal, the cosine is of the order of 1 / sqrt(dim) and the SNR's interval reaches about 0."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("fitness_noise", ROOT / "benchmarks" / "fitness_noise.py")
+    fitness_noise = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(fitness_noise)
+    rng = np.random.default_rng(1)
+    K, dim = 400, 50
+    eps = rng.standard_normal((K, dim))
+    truth = rng.standard_normal(dim)
+    signal = eps @ truth / np.linalg.norm(truth)  # the slope along each direction, sd 1
+    d = signal[:, None] + rng.normal(0, 1, (K, 2))  # snr 1: correlation 0.5
+    a = fitness_noise.repeat_agreement(d, eps)
+    lo, hi = a["correlation_95"]
+    assert lo < 0.5 < hi and hi - lo < 0.2
+    assert a["snr_95"][0] < 1.0 < a["snr_95"][1]
+    assert a["gradient_cosine"] > 0.8
+    null = fitness_noise.repeat_agreement(rng.normal(0, 1, (K, 2)), eps)
+    assert abs(null["gradient_cosine"]) < 4 * null["cosine_sd_no_signal"]
+    assert null["correlation_95"][0] < 0.1 and null["snr_95"][0] < 0.11  # no signal: its interval reaches ~0
+
+
 def test_judge_needs_more_than_two_combined_standard_errors_and_a_diverged_row_beats_nothing():
     from bench_mujoco.discover import judge
 
