@@ -489,6 +489,15 @@ def ifeval_markdown(r: IFEvalBenchRecipe, t: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+def row_colours(plt, n: int) -> list:
+    """n distinct colours, none grey (the start model's): tab10 repeats after 10 rows and has a grey,
+    so a larger grid takes tab20's dark hues first, then its light ones."""
+    if n <= 9:
+        return [plt.get_cmap("tab10")(i) for i in (0, 1, 2, 3, 4, 5, 6, 8, 9)[:n]]
+    order = [0, 2, 4, 6, 8, 10, 12, 16, 18, 1, 3, 5, 7, 9, 11, 13, 17, 19]  # 14 and 15 are grey
+    return [plt.get_cmap("tab20")(order[i % len(order)]) for i in range(n)]
+
+
 def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict) -> Path | None:
     """Per constraint type (rows of the figure), the share of held-out instructions followed (strict) by
     the start model and by each row, one panel per setting (each row's seeds pooled)."""
@@ -512,8 +521,9 @@ def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict)
 
     base = shares([start])
     types = sorted(base, key=lambda k: (base[k], k))
-    settings = sorted({s for _, s in scored})
+    settings = list(dict.fromkeys(s for _, s in scored))  # the recipe's order, as the tables have it
     labels = list(dict.fromkeys(label for label, _ in scored))
+    colours = row_colours(plt, len(labels))
     fig, axes = plt.subplots(1, len(settings), figsize=(4.5 * len(settings) + 2.5, 0.28 * len(types) + 1.5),
                              squeeze=False, sharey=True)
     h = 0.8 / (len(labels) + 1)
@@ -522,7 +532,7 @@ def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict)
                                             if (lab, setting) in scored]
         for j, (lab, sh) in enumerate(series):
             ys = [i + (j - len(series) / 2) * h for i in range(len(types))]
-            ax.barh(ys, [100 * sh.get(t, 0.0) for t in types], h, label=lab, color="0.6" if j == 0 else None)
+            ax.barh(ys, [100 * sh.get(t, 0.0) for t in types], h, label=lab, color="0.6" if j == 0 else colours[j - 1])
         ax.set_title(setting, fontsize=9)
         ax.set_xlabel("followed (strict), % of held-out instructions", fontsize=8)
         ax.set_xlim(0, 100)

@@ -161,6 +161,17 @@ def test_pairs_best_against_worst_ties_dropped_noise_and_length_bias():
 # -- recipes -------------------------------------------------------------------------------------------------
 
 
+def test_constraint_plot_gives_every_row_its_own_colour_and_none_the_start_models_grey():
+    """The whole grid has 11 rows: tab10 alone would repeat a colour and share the start model's grey."""
+    plt = pytest.importorskip("matplotlib.pyplot")
+    from bench_llm.ifeval_run import row_colours
+
+    for n in (3, 9, 11, 18):
+        cs = [tuple(round(x, 3) for x in c[:3]) for c in row_colours(plt, n)]
+        assert len(set(cs)) == n
+        assert all(max(c) - min(c) > 0.05 for c in cs)  # not a grey
+
+
 def test_shipped_recipes_validate():
     from mpo.recipe import load
 
