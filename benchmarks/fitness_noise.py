@@ -96,8 +96,8 @@ def repeat_agreement(d: np.ndarray, eps: np.ndarray) -> dict:
 
     return {"gradient_cosine": float(np.mean(cos)), "correlation": r, "correlation_95": [lo, hi],
             "snr": snr(r), "snr_95": [snr(lo), snr(hi)],
-            # two independent dim-dimensional directions: the cosine's sd with no signal at all
-            "cosine_sd_no_signal": float(1 / np.sqrt(eps.shape[1]))}
+            # with no signal the estimates are independent draws in the span of the K directions
+            "cosine_sd_no_signal": float(1 / np.sqrt(min(K, eps.shape[1])))}
 
 
 def gradient_field_change(space, x0, sigma, logps, lengths, eps) -> list[float]:

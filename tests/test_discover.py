@@ -536,6 +536,11 @@ def test_fitness_noise_repeat_agreement_recovers_the_snr_and_the_gradient_direct
     null = fitness_noise.repeat_agreement(rng.normal(0, 1, (K, 2)), eps)
     assert abs(null["gradient_cosine"]) < 4 * null["cosine_sd_no_signal"]
     assert null["correlation_95"][0] < 0.1 and null["snr_95"][0] < 0.11  # no signal: its interval reaches ~0
+    # fewer directions than dimensions: the estimates live in the K directions' span, sd 1 / sqrt(K)
+    eps64 = rng.standard_normal((64, 332))
+    cos = [fitness_noise.repeat_agreement(rng.normal(0, 1, (64, 2)), eps64)["gradient_cosine"] for _ in range(300)]
+    sd = fitness_noise.repeat_agreement(rng.normal(0, 1, (64, 2)), eps64)["cosine_sd_no_signal"]
+    assert sd == pytest.approx(1 / 8) and 0.8 * sd < np.std(cos) < 1.25 * sd
 
 
 def test_judge_needs_more_than_two_combined_standard_errors_and_a_diverged_row_beats_nothing():
