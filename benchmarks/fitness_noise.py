@@ -25,6 +25,7 @@ Printed (one JSON line; ``--out`` also writes it):
 * ``pairs.repeat_agreement``: the ES gradient estimated once per repeat from the same K directions,
   the cosine between the estimates and the correlation of the differences between repeats (the SNR
   read a second way, with an interval that narrows with K: ``-K 64 -S 2`` measures it to about +-0.25);
+  ``pairs.both_evaluation_sets`` gives both readings with each agent's two evaluations averaged;
 * ``gradient_field_change``: how much a perturbation changes what the inner loop is told, the
   relative change |grad L(x0 + sigma eps) - grad L(x0)| / |grad L(x0)| of the objective's gradient in
   the training pairs' log-likelihoods under the start (``--gradient-only`` prints just this, in seconds).
@@ -207,6 +208,8 @@ def main(argv=None) -> int:
 
     # Checked directly: m agents per member = the mean over m repeats (disjoint groups; needs S >= 2m).
     agreement = [repeat_agreement(d[a].T, eps) for a in range(2)] if S >= 2 else None
+    both = d.mean(0).T  # (K, S): each difference over both evaluation sets, 2E episodes
+    both_sets = {"snr": pair_snr(both), "repeat_agreement": repeat_agreement(both, eps) if S >= 2 else None}
     direct = {m: pair_snr(np.stack([d[0, i * m : (i + 1) * m].mean(0) for i in range(S // m)]).T)["snr"]
               for m in range(1, S // 2 + 1)}
     rank = {scheme: float(np.mean([spearman(fit[0, i, s, :2 * K], fit[0, i, t, :2 * K])
@@ -224,7 +227,9 @@ def main(argv=None) -> int:
                   "predicted": [predicted(m, e) for m in (1, 2, 4) for e in sorted({E // 2 or 1, E, 2 * E, 5 * E})],
                   "direct_mean_of_repeats": direct,
                   # per evaluation set: the gradient estimated S times at x0 (repeat_agreement)
-                  "repeat_agreement": agreement},
+                  "repeat_agreement": agreement,
+                  # the same with each agent's two evaluations averaged (2E episodes): the sharpest reading
+                  "both_evaluation_sets": both_sets},
         "rank_agreement": rank, "gradient_field_change": field_change,
         "train_s_per_agent": round(train_per_agent, 3), "eval_s_per_episode": round(eval_per_episode, 4),
         "train_s": round(train_s, 1), "eval_s": round(eval_s, 1), "diverged": failed,

@@ -516,7 +516,7 @@ def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is
 def test_fitness_noise_repeat_agreement_recovers_the_snr_and_the_gradient_direction():
     """Two repeats of K antithetic differences with a known SNR: the correlation between repeats is
     snr / (1 + snr) within its interval, and the two gradient estimates point the same way; with no
-    signal, the cosine is of the order of 1 / sqrt(dim) and the SNR's interval reaches about 0."""
+    signal, the cosine is of the order of 1 / sqrt(min(K, dim)) and the SNR's interval reaches about 0."""
     import importlib.util
 
     spec = importlib.util.spec_from_file_location("fitness_noise", ROOT / "benchmarks" / "fitness_noise.py")
