@@ -206,10 +206,10 @@ def main(argv=None) -> int:
         return {"agents": m, "episodes": e, "snr": signal / n if n > 0 else None, "seconds_per_member": round(cost, 2),
                 "snr_per_second": (signal / n) / cost if n > 0 else None}
 
-    # Checked directly: m agents per member = the mean over m repeats (disjoint groups; needs S >= 2m).
     agreement = [repeat_agreement(d[a].T, eps) for a in range(2)] if S >= 2 else None
     both = d.mean(0).T  # (K, S): each difference over both evaluation sets, 2E episodes
     both_sets = {"snr": pair_snr(both), "repeat_agreement": repeat_agreement(both, eps) if S >= 2 else None}
+    # Checked directly: m agents per member = the mean over m repeats (disjoint groups; needs S >= 2m).
     direct = {m: pair_snr(np.stack([d[0, i * m : (i + 1) * m].mean(0) for i in range(S // m)]).T)["snr"]
               for m in range(1, S // 2 + 1)}
     rank = {scheme: float(np.mean([spearman(fit[0, i, s, :2 * K], fit[0, i, t, :2 * K])
