@@ -523,7 +523,7 @@ def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict)
     types = sorted(base, key=lambda k: (base[k], k))
     settings = list(dict.fromkeys(s for _, s in scored))  # the recipe's order, as the tables have it
     labels = list(dict.fromkeys(label for label, _ in scored))
-    colours = row_colours(plt, len(labels))
+    colour = dict(zip(labels, row_colours(plt, len(labels))))  # by label: a row missing a setting shifts none
     fig, axes = plt.subplots(1, len(settings), figsize=(4.5 * len(settings) + 2.5, 0.28 * len(types) + 1.5),
                              squeeze=False, sharey=True)
     h = 0.8 / (len(labels) + 1)
@@ -532,7 +532,7 @@ def plot_constraints(run_dir: Path, held: list[dict], start: dict, scored: dict)
                                             if (lab, setting) in scored]
         for j, (lab, sh) in enumerate(series):
             ys = [i + (j - len(series) / 2) * h for i in range(len(types))]
-            ax.barh(ys, [100 * sh.get(t, 0.0) for t in types], h, label=lab, color="0.6" if j == 0 else colours[j - 1])
+            ax.barh(ys, [100 * sh.get(t, 0.0) for t in types], h, label=lab, color="0.6" if j == 0 else colour[lab])
         ax.set_title(setting, fontsize=9)
         ax.set_xlabel("followed (strict), % of held-out instructions", fontsize=8)
         ax.set_xlim(0, 100)
