@@ -1,9 +1,14 @@
 """Shared helpers: random preference batches in float64 and conversion to each framework."""
 
+import importlib.util
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import mpo
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
 def pytest_configure(config):
@@ -16,6 +21,14 @@ def pytest_configure(config):
     except ImportError:
         return
     pin_xla_cpu()
+
+
+def benchmark_script(name: str):
+    """A script of benchmarks/ (``benchmarks/<name>.py``, not a package module) loaded by path."""
+    spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def random_batch(seed=0, size=16, low=-40.0, high=-0.05, progress=0.37):

@@ -15,6 +15,7 @@ from bench_llm.ifeval_build import Built, setting_rows  # noqa: E402
 from bench_llm.ifeval_judge import completions, rank, true_reward  # noqa: E402
 from bench_llm.ifeval_recipe import IFSettingSpec  # noqa: E402
 from bench_llm.ifeval_task import CONSTRAINTS, make_split  # noqa: E402
+from conftest import benchmark_script  # noqa: E402
 from mpo.cli import main  # noqa: E402
 from mpo.errors import ConfigError, InputError  # noqa: E402
 
@@ -249,7 +250,7 @@ def test_whole_chain_on_the_real_model_in_minutes_and_resumed(tmp_path, capsys):
 def _parallel_cells_checks(capsys):
     """benchmarks/parallel_cells.py: one process with every core, then two at once, and the ratio."""
     capsys.readouterr()
-    assert _benchmark("parallel_cells").main(["--workers", "2", "--steps", "1", "--batch", "1", "--length", "8"]) == 0
+    assert benchmark_script("parallel_cells").main(["--workers", "2", "--steps", "1", "--batch", "1", "--length", "8"]) == 0
     lines = capsys.readouterr().out.splitlines()
     one, two, ratio = (json.loads(x) for x in lines[1:])
     assert one["processes"] == 1 and two["processes"] == 2 and len(two["seconds_per_step"]) == 2
@@ -283,7 +284,7 @@ def _generation_batch_checks(capsys):
     """benchmarks/generation_batch.py: a line per batch size, its rate against the first and the answers
     that differ from the first's, on the real model (the first against itself: none)."""
     capsys.readouterr()
-    assert _benchmark("generation_batch").main(["--prompts", "3", "--batch-sizes", "1", "3", "--max-new-tokens", "8"]) == 0
+    assert benchmark_script("generation_batch").main(["--prompts", "3", "--batch-sizes", "1", "3", "--max-new-tokens", "8"]) == 0
     lines = capsys.readouterr().out.splitlines()
     assert "3 prompts, 8 new tokens" in lines[0] and len(lines) == 3
     one, three = (json.loads(x) for x in lines[1:])
@@ -294,7 +295,7 @@ def _generation_batch_checks(capsys):
 def _answer_length_checks(out: Path, capsys):
     """benchmarks/ifeval_answer_lengths.py on the chain's run: a row per cell, and the start model's
     answers again at a larger budget, scored on the same prompts."""
-    module = _benchmark("ifeval_answer_lengths")
+    module = benchmark_script("ifeval_answer_lengths")
     capsys.readouterr()
     assert module.main([str(out), "--start-budget", "32"]) == 0
     text = capsys.readouterr().out
@@ -311,7 +312,7 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
 
     from bench_llm.run import cell_dir
 
-    pool = _benchmark("ifeval_pool_runs").main
+    pool = benchmark_script("ifeval_pool_runs").main
 
     other = tmp_path / "seed1"
     shutil.copytree(out, other)
@@ -357,18 +358,8 @@ def _pooling_checks(out: Path, tmp_path: Path, capsys):
     assert e.value.code == 2 and "held-out prompts or the start model's verdicts differ" in capsys.readouterr().err
 
 
-def _benchmark(name: str):
-    """A script of benchmarks/ as a module."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_paired_against_a_row_compares_within_a_setting_and_against_a_setting_within_a_row():
-    paired_against = _benchmark("ifeval_pool_runs").paired_against
+    paired_against = benchmark_script("ifeval_pool_runs").paired_against
     v = lambda *xs: {0: {"prompt_strict": list(xs)}}  # noqa: E731 (one cell at training seed 0)
     scored = {("SFT", "base"): v(1, 0, 1, 0), ("DPO", "base"): v(1, 1, 1, 0),
               ("SFT", "noisy"): v(0, 0, 1, 0), ("DPO", "noisy"): v(1, 1, 0, 0)}
@@ -481,7 +472,7 @@ def test_flip_on_corrected_swaps_that_share_of_its_pairs_corrected_ones_included
 
 
 def test_answer_lengths_count_the_answers_at_the_budget(tmp_path):
-    module = _benchmark("ifeval_answer_lengths")
+    module = benchmark_script("ifeval_answer_lengths")
     words = str.split  # a tokenizer stand-in: one token per word
     got = module.lengths(["a b c d", "a b", "a b c"], words, budget=4, slack=1)
     assert got == {"answers": 3, "mean_tokens": 3.0, "at_budget": 2}

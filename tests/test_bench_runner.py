@@ -21,6 +21,7 @@ import pytest
 import yaml
 
 from bench_mujoco.cli import expand_argv as _bench_shorthand
+from conftest import benchmark_script
 from mpo.cli import main
 
 EXPERT = Path(__file__).resolve().parent.parent / "bench_mujoco" / "experts" / "ant_original"
@@ -315,12 +316,7 @@ def test_runs_at_other_seeds_pool_into_one_table(bench, tmp_path, capsys):
     """benchmarks/bench_pool_seeds.py: the tiny bench again at seed 3, pooled with the module's run: every
     cell's agents together (2 + 2), a verdict on the pooled cells; the same seed twice, a run that is not
     finished and a recipe that differs in more than its seed are refused (exit 2, the run named)."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("bench_pool_seeds", Path(__file__).resolve().parents[1]
-                                                  / "benchmarks" / "bench_pool_seeds.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = benchmark_script("bench_pool_seeds")
     other = bench.root / "seed3"
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         assert main(["bench", str(bench.path), "seed=3", f"output_dir={other}"]) == 0

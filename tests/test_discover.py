@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
+from conftest import benchmark_script
 import mpo
 from mpo.errors import ConfigError
 from mpo.recipe import load
@@ -470,21 +471,11 @@ def test_budget_text_says_why_each_baseline_was_not_tuned():
     assert "not tuned here" not in budget_text(r, {"CPO": {}}) and "not tuned here" in budget_text(r, {})
 
 
-def fitness_noise_module():
-    """benchmarks/fitness_noise.py, a script rather than a package module, loaded by path."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("fitness_noise", ROOT / "benchmarks" / "fitness_noise.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
 def test_fitness_noise_gradient_field_change_on_the_toy(tmp_path, capsys):
     """benchmarks/fitness_noise.py --gradient-only through the search's own preparation: at toy scale
     (margins of tens of nats) a squashed learned space moves the gradient field at sigma 0.03, and the
     change grows with sigma."""
-    fitness_noise = fitness_noise_module()
+    fitness_noise = benchmark_script("fitness_noise")
     change = {}
     for sigma in (0.01, 0.1):
         assert fitness_noise.main(["--recipe", str(TOY), "-K", "3", "--gradient-only", f"output_dir={tmp_path / 'x'}",
@@ -500,7 +491,7 @@ def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is
     """The one-way ANOVA of antithetic differences (benchmarks/fitness_noise.py): with a known signal
     the 95% interval of the SNR covers it in about 95% of draws; with none, "no signal" is not
     rejected more often than 5%, and few directions give a wide interval (what the docs quote)."""
-    fitness_noise = fitness_noise_module()
+    fitness_noise = benchmark_script("fitness_noise")
     rng = np.random.default_rng(0)
     covered, rejected, widths = 0, 0, []
     for _ in range(400):
@@ -519,7 +510,7 @@ def test_fitness_noise_repeat_agreement_recovers_the_snr_and_the_gradient_direct
     """Two repeats of K antithetic differences with a known SNR: the correlation between repeats is
     snr / (1 + snr) within its interval, and the two gradient estimates point the same way; with no
     signal, the cosine is of the order of 1 / sqrt(min(K, dim)) and the SNR's interval reaches about 0."""
-    fitness_noise = fitness_noise_module()
+    fitness_noise = benchmark_script("fitness_noise")
     rng = np.random.default_rng(1)
     K, dim = 400, 50
     eps = rng.standard_normal((K, dim))

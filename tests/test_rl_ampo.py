@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import benchmark_script
 from mpo.cli import main
 from mpo.errors import ConfigError
 
@@ -177,11 +178,7 @@ def test_mpo_rl_ampo_writes_table_curves_plots_and_resumes(tmp_path, capsys):
     assert (out / "figure1_CartPole-v1.png").stat().st_size > 0 and (out / "DONE").is_file()
     for k in ("f_taken_abs", "entropy", "logged_return", "actor_loss"):  # the decline's diagnostics
         assert np.asarray(curve[k]).shape == (2, 10)
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("ampo_decline", ROOT / "benchmarks/ampo_decline.py")
-    decline = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(decline)
+    decline = benchmark_script("ampo_decline")
     read = decline.report([out], threshold=None, drop=100.0)  # the decline's reading of this folder
     assert "| negentropy | 2 | " in read and (out / "decline_CartPole-v1.png").stat().st_size > 0
     assert main(args) == 0  # finished: returns at once
