@@ -16,7 +16,7 @@ from typing import Literal, Mapping
 from mpo.errors import ConfigError
 from mpo.recipe import build, check_folder_name, default_name, fail, load
 
-from .recipe import GridObjectiveSpec, _recipe_path, check_judge, row_label
+from .recipe import GridObjectiveSpec, check_judge, check_settings, resolve_rows
 
 
 @dataclass
@@ -130,23 +130,13 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> IFEvalBenchRecipe
         raise fail(source, "model", str(e).removeprefix("model: ")) from None
     if not r.objectives:
         raise fail(source, "objectives", "expected at least one {recipe: ...} row")
-    names = [s.name for s in r.settings]
-    for i, s in enumerate(r.settings):
-        check_folder_name(s.name, source, f"settings.{i}.name")
-        if names.index(s.name) != i:
-            raise fail(source, f"settings.{i}.name", f"setting {s.name!r} is named twice")
+    check_settings(r.settings, source)
     check_judge(r.evaluation.judge, [], source)
-    labels = []
-    for i, row in enumerate(r.objectives):
-        row.recipe = _recipe_path(row.recipe, source, f"objectives.{i}.recipe")
-        llm = load_llm(row.recipe, [*row.overrides, f"model.name_or_path={r.model}"])
+    rows = resolve_rows(r.objectives, source,
+                        lambda row: load_llm(row.recipe, [*row.overrides, f"model.name_or_path={r.model}"]))
+    for i, llm in enumerate(rows):
         if llm.peft is None:
             raise fail(source, f"objectives.{i}.recipe", "the bench trains LoRA adapters on the start model; set peft")
-        label = row.label or row_label(llm)
-        if label in labels:
-            raise fail(source, f"objectives.{i}", f"two rows are labelled {label!r}; set label: on one of them")
-        labels.append(label)
-        row.label = label
     return r
 
 

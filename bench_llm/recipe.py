@@ -158,11 +158,7 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMBenchRecipe:
         raise fail(source, "seeds", f"expected a positive integer, got {r.seeds}")
     if not r.objectives:
         raise fail(source, "objectives", "expected at least one {recipe: ...} row")
-    names = [s.name for s in r.settings]
-    for i, s in enumerate(r.settings):
-        check_folder_name(s.name, source, f"settings.{i}.name")
-        if names.index(s.name) != i:
-            raise fail(source, f"settings.{i}.name", f"setting {s.name!r} is named twice")
+    check_settings(r.settings, source)
     if r.evaluation.instructions < 2 or r.evaluation.batch_size < 1 or r.evaluation.max_new_tokens < 1:
         raise fail(source, "evaluation", "instructions >= 2, batch_size >= 1 and max_new_tokens >= 1")
     r.generators.recipe = _recipe_path(r.generators.recipe, source, "generators.recipe")
@@ -170,17 +166,35 @@ def recipe_from_dict(data: Mapping, source: str = "recipe") -> LLMBenchRecipe:
     if gen.peft is not None or [s.kind for s in gen.stages] != ["sft"]:
         raise fail(source, "generators.recipe", "a generator is trained from scratch: one sft stage and peft: null")
     check_judge(r.evaluation.judge, judge_overrides(r), source)
-    labels = []
-    for i, row in enumerate(r.objectives):
+    resolve_rows(r.objectives, source, lambda row: load_llm(row.recipe, row.overrides))
+    return r
+
+
+def check_settings(settings, source: str) -> None:
+    """Every setting's name is a folder name (it names the cells' folders), and no two are alike."""
+    names = [s.name for s in settings]
+    for i, s in enumerate(settings):
+        check_folder_name(s.name, source, f"settings.{i}.name")
+        if names.index(s.name) != i:
+            raise fail(source, f"settings.{i}.name", f"setting {s.name!r} is named twice")
+
+
+def resolve_rows(rows: list[GridObjectiveSpec], source: str, load_row) -> list:
+    """Each row's recipe file found and loaded with ``load_row(row)`` (a row that would not train fails here,
+    naming its file), its label set (default: the objective as the reports show it), and no two labels
+    alike or naming the same cell folder (``bench_llm.run.cell_dir``). Returns the loaded LLM recipes."""
+    labels, loaded = [], []
+    for i, row in enumerate(rows):
         row.recipe = _recipe_path(row.recipe, source, f"objectives.{i}.recipe")
-        llm = load_llm(row.recipe, row.overrides)  # a row that would not train fails here, naming its file
+        llm = load_row(row)
         label = row.label or row_label(llm)
         if label in labels:
             raise fail(source, f"objectives.{i}", f"two rows are labelled {label!r}; set label: on one of them")
         labels.append(label)
         row.label = label
+        loaded.append(llm)
     check_label_folders(labels, source, lambda i: f"objectives.{i}.label", lambda x: label_folder(x).lower())
-    return r
+    return loaded
 
 
 def judge_overrides(r: LLMBenchRecipe) -> list[str]:

@@ -193,6 +193,9 @@ def test_shipped_recipes_validate():
     ("sampling.samples=1", "samples: expected at least 2"),
     ("objectives.0.recipe=nowhere.yaml", "objectives.0.recipe: no such recipe file"),
     ("objectives.1.overrides=[peft=null]", "objectives.1.recipe: the bench trains LoRA adapters"),
+    ("objectives.1.label=SFT", "objectives.1: two rows are labelled 'SFT'"),
+    # two labels, one cell folder: the second row's cells would resume the first's
+    ("objectives.1.label='sft !'", "objectives.1.label: 'sft !' and 'SFT' both name the cell folder 'sft'"),
     ("seed=-1", "seed: expected an integer >= 0"),
     ("prompts.tran=3", "prompts.tran: unknown key. Did you mean 'train'?"),
 ])
