@@ -1,4 +1,5 @@
-"""Shared helpers: random preference batches in float64 and conversion to each framework."""
+"""Shared helpers: random preference batches in float64 and conversion to each framework, and the
+scripts of benchmarks/ loaded by path."""
 
 import importlib.util
 from pathlib import Path
