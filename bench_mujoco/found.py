@@ -8,7 +8,10 @@ space; ``python -m bench_mujoco.found RUN_DIR`` writes them for any finished sea
   (LPO's identity g), one that falls to 0 stops there (log sigmoid, SLiC's hinge).
 * ``closest.json``: the cosine similarity between the found objective's gradient field and each known
   objective's, over the training pairs: the gradient (d loss / d lw, d loss / d ll) of every pair stacked
-  into one vector (Adam is blind to its overall scale, so the direction is what tells objectives apart).
+  into one vector (Adam is blind to its overall scale, so the direction is what tells objectives apart);
+  for a learned 1S-MPO answer also ``slopes``, learned.png's slopes summarised over the pairs, the
+  found's and the start's (``benchmarks/null_search.py`` says which of them a search without any
+  signal would have reached as well).
 
 Slopes are in the units of the start's log-likelihoods (nats), from central differences in float64.
 """
@@ -80,6 +83,30 @@ def margins(obj: mpo.Objective, logps: np.ndarray) -> np.ndarray:
     return p["beta"] * d if obj.name == "mpo_2s" else d
 
 
+def slopes(found: mpo.Objective, logps: np.ndarray) -> dict:
+    """The found 1S-MPO functions' slopes summarised over the training pairs (what ``learned.png`` draws,
+    as numbers): g' at each pair's margin (``margins``), on ordered pairs (margin > 0; the start's log
+    sigmoid gives them about 0: does the answer keep optimising there?) and misordered ones; psi' and
+    phi^-1' at each of the pairs' log-likelihoods under the start (``logps`` (N, 2), nats)."""
+    p, sq = found.params, found.params.get("squash_density", False)
+    m = margins(found, logps)
+    hm = 1e-3 * max(float(np.std(m)), 1.0)
+    g_slope = _slope(lambda x: np.asarray(p["g"](np, x), np.float64), m, hm)
+    ls = np.concatenate([np.asarray(logps[:, 0], np.float64), np.asarray(logps[:, 1], np.float64)])
+    h = 1e-3 * max(float(np.std(ls)), 1.0)
+    psi, phi = (_slope(lambda x, f=p[k]: np.asarray(f(np, x, sq), np.float64), ls, h) for k in ("psi", "phi_inv"))
+
+    def q(x, *probs):
+        return [float(np.quantile(x, pr)) for pr in probs] if x.size else [None] * len(probs)
+
+    ordered, misordered = g_slope[m > 0], g_slope[m < 0]
+    return {"pairs": int(len(m)), "ordered_pairs": int(ordered.size),
+            "g_ordered": dict(zip(("p5", "median", "p95"), q(ordered, 0.05, 0.5, 0.95))),
+            "g_misordered": dict(zip(("lowest", "median"), q(misordered, 0.0, 0.5))),
+            "psi": dict(zip(("p5", "median", "p95"), q(psi, 0.05, 0.5, 0.95))),
+            "phi_inv": {"median_below_0": q(phi[ls < 0], 0.5)[0], "median_above_0": q(phi[ls > 0], 0.5)[0]}}
+
+
 def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, path) -> Path | None:
     """The three slope panels (see the module doc) for an objective of the 1S-MPO class."""
     from mpo.plots import pyplot, save
@@ -135,8 +162,11 @@ def write_reading(run_dir, found: mpo.Objective, prepared) -> dict:
     out = {"closest": closest(found, p.start_logps, lengths, others),
            "pairs": int(len(p.start_logps)),
            "note": "cosine similarity of the gradient fields over the training pairs at the start agent's log-likelihoods"}
+    learned_1s = p.space.kind == "learned" and found.name == "mpo_1s"
+    if learned_1s:  # learned.png's slopes as numbers (benchmarks/null_search.py places them in a pure-noise control)
+        out["slopes"] = {"found": slopes(found, p.start_logps), "start": slopes(p.space.base, p.start_logps)}
     write_json_atomic(run_dir / "closest.json", out)
-    if p.space.kind == "learned" and found.name == "mpo_1s":
+    if learned_1s:
         plot_learned(found, p.space.base, p.start_logps, run_dir / "learned.png")
     return out
 

@@ -364,6 +364,8 @@ def test_learned_toy_search_with_common_seeds_resumes_where_it_stopped(tmp_path,
     assert (whole / "learned.png").stat().st_size > 10_000  # the found g', psi', phi^-1' beside the known ones
     near = json.loads((whole / "closest.json").read_text())["closest"]
     assert set(near) >= {"ORPO (lam 0.1)", "LPO (lam 1)", "the search's start"} and max(near.values()) <= 1 + 1e-9
+    start_slopes = json.loads((whole / "closest.json").read_text())["slopes"]["start"]  # ORPO: log sigmoid, log, logit
+    assert start_slopes["psi"]["median"] == pytest.approx(1.0, abs=1e-4) and start_slopes["g_misordered"]["median"] > 0.5
 
     def killed(*args):
         raise KeyboardInterrupt
@@ -485,6 +487,44 @@ def test_fitness_noise_gradient_field_change_on_the_toy(tmp_path, capsys):
         change[sigma] = np.array(out["gradient_field_change"])
     assert np.all(change[0.01] > 0) and np.all(np.isfinite(change[0.1]))
     assert np.mean(change[0.1]) > np.mean(change[0.01])
+
+
+def test_null_search_places_an_answer_in_the_pure_noise_distribution(tmp_path, capsys):
+    """benchmarks/null_search.py on the toy learned space: pure-noise searches move from the start (their
+    readings computed by ``bench_mujoco.found.slopes``), an answer moved beyond their reach (the SFT
+    term's weight and g's skip set to 3) gets the smallest p-value a sample of that size can give, the
+    start reads as its known functions (log sigmoid: g' below 1/2 on ordered pairs, above on misordered;
+    psi' and phi^-1' 1), and a coefficient-space file is refused with its name."""
+    from bench_mujoco.discover import load_recipe, prepare
+    from bench_mujoco.discover_recipe import resolved
+    from mpo.objective_file import save_objective
+
+    null_search = benchmark_script("null_search")
+    overrides = [f"output_dir={tmp_path / 'x'}", f"dataset.cache_dir={tmp_path / 'cache'}", *LEARNED_TOY]
+    p = prepare(resolved(load_recipe(TOY, overrides), str(TOY)), str(TOY))
+    theta = np.array(p.space.x0, np.float64)
+    g_size = 3 * 9 + 1 + 1  # w_in, b_in, w_out (9 units each), bias, one skip (log sigmoid)
+    theta[g_size - 1] = 3.0  # g's skip
+    theta[g_size + 3 * 9 + 1] = 3.0  # psi's log skip
+    save_objective(p.space.objective(theta), tmp_path / "moved.json")
+    out = tmp_path / "null"
+    assert null_search.main(["--recipe", str(TOY), "--answer", str(tmp_path / "moved.json"), "--searches", "4",
+                             "--out", str(out), *overrides]) == 0
+    res = json.loads((out / "null.json").read_text())
+    assert len(res["null_rows"]) == 4 and all(r["displacement"] > 0 for r in res["null_rows"])
+    start = res["start"]
+    assert start["displacement"] == 0 and start["psi_median"] == pytest.approx(1.0, abs=1e-4)
+    assert start["g_ordered_median"] < 0.5 < start["g_misordered_median"]
+    moved = res["answers"]["moved.json"]
+    assert moved["psi_median"]["value"] == pytest.approx(3.0, abs=1e-3)
+    assert moved["psi_median"]["p_high"] == pytest.approx(1 / 5) and moved["psi_median"]["quantile"] == 1.0
+    assert moved["g_misordered_median"]["value"] > 1.5 and moved["g_misordered_median"]["p_high"] == pytest.approx(1 / 5)
+    assert "| psi' (median over the log-likelihoods) |" in capsys.readouterr().out
+    if (out / "null.png").exists():
+        assert (out / "null.png").stat().st_size > 10_000
+    cpo_file = ROOT / "recipes" / "discover" / "found" / "tla-noisy03-cpu.json"
+    assert null_search.main(["--recipe", str(TOY), "--answer", str(cpo_file), "--searches", "1", *overrides]) == 2
+    assert "tla-noisy03-cpu.json: cpo has no learned part" in capsys.readouterr().err
 
 
 def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is_no_signal():
