@@ -527,6 +527,22 @@ def test_null_search_places_an_answer_in_the_pure_noise_distribution(tmp_path, c
     assert "tla-noisy03-cpu.json: cpo has no learned part" in capsys.readouterr().err
 
 
+def test_es_signal_follows_a_plane_it_sees_and_not_one_it_does_not(tmp_path, capsys):
+    """benchmarks/es_signal.py: the recipe's Open-ES on a plane plus noise follows the plane's gradient
+    when a pair sees it clearly (SNR 10: cosine well above the 1/sqrt(d) a blind search gets) and not
+    at SNR 0; the estimate it prints beside the simulation is the formula of docs/discovery.md."""
+    es_signal = benchmark_script("es_signal")
+    assert es_signal.predicted_cosine(8, 20, 0.1, 332) == pytest.approx(np.sqrt(16 / (16 + 332 * 1.1)))
+    assert es_signal.predicted_cosine(8, 20, 0.0, 332) == 0.0
+    out = tmp_path / "sim.json"
+    assert es_signal.main(["--recipe", str(TOY), "--dim", "20", "--population", "8", "--generations", "10",
+                           "--snr", "0", "10", "--seeds", "3", "--out", str(out)]) == 0
+    cells = {c["snr"]: c for c in json.loads(out.read_text())["cells"]}
+    assert cells[10.0]["cosine_mean"] > 0.4 and min(cells[10.0]["cosines"]) > 0.3
+    assert abs(cells[0.0]["cosine_mean"]) < 0.35 and cells[0.0]["agents"] == 80
+    assert "| 10 | 8 | 10 | 80 |" in capsys.readouterr().out
+
+
 def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is_no_signal():
     """The one-way ANOVA of antithetic differences (benchmarks/fitness_noise.py): with a known signal
     the 95% interval of the SNR covers it in about 95% of draws; with none, "no signal" is not
