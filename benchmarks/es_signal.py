@@ -75,6 +75,13 @@ def main(argv=None) -> int:
     ap.add_argument("--dim", type=int, default=None, help="the dimension (default: the recipe's space, read from its data)")
     ap.add_argument("--out", help="a JSON file for every cell")
     args, overrides = ap.parse_known_args(argv)
+    bad = ([f"--snr {x:g} (a ratio of variances, >= 0)" for x in args.snr if not x >= 0]
+           + [f"--population {p} (an even number >= 2: antithetic pairs)" for p in args.population or [] if p < 2 or p % 2]
+           + [f"--generations {g} (>= 1)" for g in args.generations or [] if g < 1]
+           + ([f"--seeds {args.seeds} (>= 1)"] if args.seeds < 1 else [])
+           + ([f"--dim {args.dim} (>= 1)"] if args.dim is not None and args.dim < 1 else []))
+    if bad:
+        ap.error("; ".join(bad))
 
     from tqdm import tqdm
 

@@ -161,6 +161,8 @@ def main(argv=None) -> int:
     ap.add_argument("--searches", type=int, default=200, help="null searches (about a second each)")
     ap.add_argument("--out", help="a folder for null.json and null.png")
     args, overrides = ap.parse_known_args(argv)
+    if args.searches < 2:
+        ap.error(f"--searches: at least 2 null searches (a spread needs two), got {args.searches}")
 
     from tqdm import tqdm
 

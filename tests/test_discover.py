@@ -523,8 +523,11 @@ def test_null_search_places_an_answer_in_the_pure_noise_distribution(tmp_path, c
     if (out / "null.png").exists():
         assert (out / "null.png").stat().st_size > 10_000
     cpo_file = ROOT / "recipes" / "discover" / "found" / "tla-noisy03-cpu.json"
-    assert null_search.main(["--recipe", str(TOY), "--answer", str(cpo_file), "--searches", "1", *overrides]) == 2
+    assert null_search.main(["--recipe", str(TOY), "--answer", str(cpo_file), "--searches", "2", *overrides]) == 2
     assert "tla-noisy03-cpu.json: cpo has no learned part" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as stop:  # a spread needs two searches
+        null_search.main(["--recipe", str(TOY), "--searches", "1", *overrides])
+    assert stop.value.code == 2 and "--searches: at least 2" in capsys.readouterr().err
 
 
 def test_es_signal_follows_a_plane_it_sees_and_not_one_it_does_not(tmp_path, capsys):
@@ -541,6 +544,9 @@ def test_es_signal_follows_a_plane_it_sees_and_not_one_it_does_not(tmp_path, cap
     assert cells[10.0]["cosine_mean"] > 0.4 and min(cells[10.0]["cosines"]) > 0.3
     assert abs(cells[0.0]["cosine_mean"]) < 0.35 and cells[0.0]["agents"] == 80
     assert "| 10 | 8 | 10 | 80 |" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as stop:  # an odd population has no antithetic pairs
+        es_signal.main(["--recipe", str(TOY), "--dim", "20", "--population", "7"])
+    assert stop.value.code == 2 and "--population 7 (an even number" in capsys.readouterr().err
 
 
 def test_fitness_noise_pair_snr_interval_covers_the_truth_and_says_when_there_is_no_signal():
