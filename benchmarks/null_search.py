@@ -106,6 +106,18 @@ def load_answer(path, space):
     return obj, theta
 
 
+def answer_labels(paths) -> list[tuple[str, str]]:
+    """(label, path) per answer: the file's stem, or its run folder's name for a run's objective.json;
+    made unique with a count."""
+    out, seen = [], {}
+    for path in paths:
+        p = Path(path)
+        label = p.parent.name if p.name == "objective.json" and p.parent.name else p.stem
+        seen[label] = seen.get(label, 0) + 1
+        out.append((label if seen[label] == 1 else f"{label} ({seen[label]})", path))
+    return out
+
+
 def summary(null_rows: list[dict], answers: dict) -> dict:
     out = {"null": {}, "answers": {}}
     for key, _ in READINGS:
@@ -182,7 +194,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         p = prepare(r, args.recipe)
         lengths = np.stack([p.data["len_c"], p.data["len_r"]], 1)
-        answers = {Path(a).name: read_answer(*load_answer(a, p.space), p, lengths) for a in args.answer}
+        answers = {label: read_answer(*load_answer(a, p.space), p, lengths) for label, a in answer_labels(args.answer)}
     except MPOError as e:
         print(e, file=sys.stderr)
         return 2

@@ -515,11 +515,13 @@ def test_null_search_places_an_answer_in_the_pure_noise_distribution(tmp_path, c
     start = res["start"]
     assert start["displacement"] == 0 and start["psi_median"] == pytest.approx(1.0, abs=1e-4)
     assert start["g_ordered_median"] < 0.5 < start["g_misordered_median"]
-    moved = res["answers"]["moved.json"]
+    moved = res["answers"]["moved"]
     assert moved["psi_median"]["value"] == pytest.approx(3.0, abs=1e-3)
     assert moved["psi_median"]["p_high"] == pytest.approx(1 / 5) and moved["psi_median"]["quantile"] == 1.0
     assert moved["g_misordered_median"]["value"] > 1.5 and moved["g_misordered_median"]["p_high"] == pytest.approx(1 / 5)
     assert "| psi' (median over the log-likelihoods) |" in capsys.readouterr().out
+    assert null_search.answer_labels(["a/run1/objective.json", "b/run1/objective.json", "found/x.json"]) == [
+        ("run1", "a/run1/objective.json"), ("run1 (2)", "b/run1/objective.json"), ("x", "found/x.json")]
     if (out / "null.png").exists():
         assert (out / "null.png").stat().st_size > 10_000
     cpo_file = ROOT / "recipes" / "discover" / "found" / "tla-noisy03-cpu.json"
