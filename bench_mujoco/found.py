@@ -47,11 +47,16 @@ def _slope(f, x, h):
     return (f(x + h) - f(x - h)) / (2.0 * h)
 
 
+def _step(x) -> float:
+    """The central differences' step for inputs like ``x``: a thousandth of their spread, at least 1e-3."""
+    return 1e-3 * max(float(np.std(x)), 1.0)
+
+
 def gradient_field(obj: mpo.Objective, logps: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """(N, 2) d loss / d (lw, ll) of each pair at ``logps`` (central differences, float64)."""
     lw, ll = (np.asarray(logps[:, i], np.float64) for i in (0, 1))
     nw, nl = (np.asarray(lengths[:, i], np.float64) for i in (0, 1))
-    h = 1e-3 * max(float(np.std(logps)), 1.0)
+    h = _step(logps)
 
     def loss(a, b):
         return np.asarray(obj(mpo.PairBatch(a, b, len_chosen=nw, len_rejected=nl)), np.float64)
@@ -90,10 +95,10 @@ def slopes(found: mpo.Objective, logps: np.ndarray) -> dict:
     phi^-1' at each of the pairs' log-likelihoods under the start (``logps`` (N, 2), nats)."""
     p, sq = found.params, found.params.get("squash_density", False)
     m = margins(found, logps)
-    hm = 1e-3 * max(float(np.std(m)), 1.0)
+    hm = _step(m)
     g_slope = _slope(lambda x: np.asarray(p["g"](np, x), np.float64), m, hm)
     ls = np.concatenate([np.asarray(logps[:, 0], np.float64), np.asarray(logps[:, 1], np.float64)])
-    h = 1e-3 * max(float(np.std(ls)), 1.0)
+    h = _step(ls)
     psi, phi = (_slope(lambda x, f=p[k]: np.asarray(f(np, x, sq), np.float64), ls, h) for k in ("psi", "phi_inv"))
 
     def q(x, *probs):
@@ -116,7 +121,7 @@ def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, 
         return None
     lw, ll = logps[:, 0], logps[:, 1]
     span = np.linspace(float(logps.min()), float(logps.max()), 400)
-    h = 1e-3 * max(float(np.std(logps)), 1.0)
+    h = _step(logps)
     sq = found.params.get("squash_density", False)
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
     for ax, part, what in ((axes[0], "psi", "psi'(l): the SFT term's weight"),
@@ -130,7 +135,7 @@ def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, 
         ax.set_title(what, fontsize=9)
     read = {"found": margins(found, logps), "start": margins(start, logps)}
     xs = np.linspace(float(min(m.min() for m in read.values())), float(max(m.max() for m in read.values())), 400)
-    hm = 1e-3 * max(float(np.std(read["found"])), 1.0)
+    hm = _step(read["found"])
     ax = axes[2]
     for label, obj, style in (("found", found, "-"), ("start", start, "--")):
         g = obj.params["g"]
