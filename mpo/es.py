@@ -27,6 +27,7 @@ task it was scored on (what a multi-task search needs).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
@@ -105,6 +106,18 @@ def make_strategy(spec: StrategySpec, x0):
     return es, es.default_params.replace(std_init=spec.sigma)
 
 
+@functools.lru_cache(maxsize=16)
+def compiled_strategy(spec: StrategySpec, shape: tuple[int, ...]):
+    """``make_strategy``'s strategy and parameters with its jitted ask and tell, built once per process for
+    each spec and size: evosax reads the solution only for its shape, and compiling ask and tell is most
+    of a short search's time, which a script running hundreds of searches (benchmarks/null_search.py)
+    would otherwise pay every time."""
+    import jax
+
+    es, params = make_strategy(spec, np.zeros(shape, np.float32))
+    return es, params, jax.jit(es.ask), jax.jit(es.tell)
+
+
 def member_keys(key, spec: StrategySpec):
     """One key per member; antithetic partners (i, i + P/2) share theirs under Open-ES."""
     import jax
@@ -172,10 +185,11 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
 
     writer = distributed.is_writer() if writer is None else writer
 
-    es, params = make_strategy(spec, x0)
+    x0 = np.asarray(x0, np.float32)
+    es, params, ask, tell = compiled_strategy(spec, x0.shape)
     key = jax.random.key(seed)
     key, init_key = jax.random.split(key)
-    state = es.init(init_key, jnp.asarray(x0, jnp.float32), params)
+    state = es.init(init_key, jnp.asarray(x0), params)
     start, history = 0, []
     folder = Path(folder) if folder is not None else None
     if folder is not None:
@@ -190,7 +204,6 @@ def search(fitness: Callable, x0, spec: StrategySpec, generations: int, seed: in
                 log.info("all %d generations are done (%s); nothing left to search", generations, ckpt)
             if log_path.exists():  # keep the lines of the generations the checkpoint holds
                 history = [json.loads(line) for line in log_path.read_text().splitlines() if line.strip()][:start]
-    ask, tell = jax.jit(es.ask), jax.jit(es.tell)
     bar = None
     if show_progress and writer:
         from tqdm import tqdm
