@@ -230,6 +230,11 @@ def toy_run(tmp_path_factory):
     return out
 
 
+def _answer(folder):
+    """A run's answer without its provenance (which names the session's time and commit)."""
+    return json.loads((folder / "objective.json").read_text())["objective"]
+
+
 @pytest.mark.slow
 def test_toy_search_writes_a_complete_run_folder(toy_run):
     d = toy_run
@@ -244,6 +249,9 @@ def test_toy_search_writes_a_complete_run_folder(toy_run):
     assert len(members["fitness"]) == 4 and members["non_finite"] == {}
     found = mpo.load_objective(d / "objective.json")
     assert found.name == "cpo"
+    meta = mpo.read_objective_file(d / "objective.json")["metadata"]  # traceable when copied out of the run
+    assert meta["found_by"] == "mpo discover" and meta["generations"] == 2 and meta["population"] == 4
+    assert meta["git_commit"] == json.loads((d / "run.json").read_text())["git_commit"]
     done = json.loads((d / "DONE").read_text())
     assert done["verdict"]["best_baseline"] in ("SFT", "DPO")
     assert "discovered on noisy-0.3" in (d / "table.md").read_text()
@@ -335,7 +343,7 @@ def test_toy_search_resumes_where_it_stopped(toy_run, tmp_path, monkeypatch, cap
     got = [json.loads(x) for x in (out / "search" / "generations.jsonl").read_text().splitlines()]
     for w, g in zip(want, got, strict=True):
         assert {k: v for k, v in w.items() if k != "wall_s"} == {k: v for k, v in g.items() if k != "wall_s"}
-    assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
+    assert _answer(out) == _answer(toy_run)
 
 
 LEARNED_TOY = ("search={space: learned, init: orpo, hidden: 9, hidden_input: squashed, params: {lam: 0.1}}",
@@ -379,7 +387,7 @@ def test_learned_toy_search_with_common_seeds_resumes_where_it_stopped(tmp_path,
     strip = lambda d: [{k: v for k, v in json.loads(x).items() if k != "wall_s"}  # noqa: E731
                        for x in (d / "search" / "generations.jsonl").read_text().splitlines()]
     assert strip(out) == strip(whole)
-    assert json.loads((out / "objective.json").read_text()) == json.loads((whole / "objective.json").read_text())
+    assert _answer(out) == _answer(whole)
 
 
 def test_closest_known_objective_by_gradient_field():
@@ -457,7 +465,7 @@ def test_two_processes_search_as_one(toy_run, tmp_path):
     got = [json.loads(x) for x in (out / "search" / "generations.jsonl").read_text().splitlines()]
     for w, g in zip(want, got, strict=True):
         assert {k: v for k, v in w.items() if k != "wall_s"} == {k: v for k, v in g.items() if k != "wall_s"}
-    assert json.loads((out / "objective.json").read_text()) == json.loads((toy_run / "objective.json").read_text())
+    assert _answer(out) == _answer(toy_run)
     assert json.loads((out / "search" / "members" / "gen_0000.json").read_text())["processes"] == 2
 
 
