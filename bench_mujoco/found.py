@@ -150,6 +150,30 @@ def plot_learned(found: mpo.Objective, start: mpo.Objective, logps: np.ndarray, 
     return save(fig, path)
 
 
+def answer_point(path, space):
+    """(objective, flat parameters) of an answer file of a learned search of ``space`` (a search's
+    ``mpo.search_space.SearchSpace``): its flat parameters must have the space's dimension and its learned
+    functions the space's input normalisation (the same start, read on the same pairs), else a
+    ``ConfigError`` names the file and the fix."""
+    from mpo.errors import ConfigError
+    from mpo.learned_objective import flat_params
+
+    obj = mpo.load_objective(path)
+    try:
+        theta = flat_params(obj)
+    except ConfigError:
+        raise ConfigError(f"{path}: {obj.name} has no learned part; expected an answer of a learned space") from None
+    base = space.base
+    same = theta.size == space.dim and obj.name == base.name and all(
+        np.isclose(obj.params[k].shift, base.params[k].shift, rtol=1e-5) and np.isclose(obj.params[k].scale, base.params[k].scale, rtol=1e-5)
+        for k in ("g", "psi", "phi_inv") if hasattr(base.params.get(k), "shift"))
+    if not same:
+        raise ConfigError(f"{path}: not an answer of this recipe's space ({obj.name}, {theta.size} coordinates and its input "
+                          f"norms, against {base.name}, {space.dim} and the recipe's): pass the recipe it was searched with "
+                          f"(and its dataset overrides)")
+    return obj, theta
+
+
 def write_reading(run_dir, found: mpo.Objective, prepared) -> dict:
     """closest.json and, for a learned 1S-MPO answer, learned.png, in ``run_dir``; ``prepared`` is what
     ``discover.prepare`` returned (the pairs, their lengths and log-likelihoods under the start)."""

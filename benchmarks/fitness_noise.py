@@ -1,7 +1,9 @@
-"""How noisy is a discovery search's fitness, and what buys signal: measured at the search's start.
+"""How noisy is a discovery search's fitness, and what buys signal: measured at the search's start
+or, with ``--at FILE``, at a learned search's answer (does the signal the start shows persist along a
+search?).
 
 Through the code a search runs (``bench_mujoco.discover.prepare`` and ``train_members``), at the
-start ``x0`` of a discovery recipe's space with its ``strategy.sigma``:
+start ``x0`` of a discovery recipe's space (or the answer's point) with its ``strategy.sigma``:
 
 * ``K`` antithetic pairs ``x0 +- sigma eps_k`` (the directions an ES step compares), each trained
   ``S`` times ("repeats": a new shuffling key and new evaluation starts each time, as a new generation
@@ -32,6 +34,8 @@ Printed (one JSON line; ``--out`` also writes it):
 
     python benchmarks/fitness_noise.py --recipe recipes/discover/tla_noisy03_cpu.yaml
     python benchmarks/fitness_noise.py --recipe recipes/discover/tla_1s_learned_noisy03_cpu.yaml -K 6 -S 3
+    python benchmarks/fitness_noise.py --recipe recipes/discover/tla_1s_learned_noisy03_cpu.yaml -K 6 -S 3 \
+        --at recipes/discover/found/tla-1s-learned-noisy03-cpu.json
 
 Arguments after the options are recipe overrides (``key.sub=value``).
 """
@@ -118,6 +122,8 @@ def main(argv=None) -> int:
     ap.add_argument("-S", "--repeats", type=int, default=3, help="trainings of each member (new keys and starts)")
     ap.add_argument("-E", "--episodes", type=int, default=None, help="episodes per evaluation (default: the recipe's)")
     ap.add_argument("--seed", type=int, default=12345, help="directions, keys and evaluation starts")
+    ap.add_argument("--at", default=None, metavar="FILE",
+                    help="measure at this answer of the recipe's (learned) space instead of its start")
     ap.add_argument("--out", default=None, help="also write the JSON here")
     ap.add_argument("--gradient-only", action="store_true", help="only the gradient field's change (no training)")
     ap.add_argument("--schemes", default="pair,all",
@@ -140,6 +146,15 @@ def main(argv=None) -> int:
     K, S, E = args.directions, args.repeats, args.episodes or r.fitness.episodes
     p = discover.prepare(r, args.recipe)
     x0, sigma = np.asarray(p.space.x0, np.float64), r.strategy.sigma
+    if args.at:
+        from bench_mujoco.found import answer_point
+        from mpo.errors import MPOError
+
+        try:
+            x0 = np.asarray(answer_point(args.at, p.space)[1], np.float64)
+        except MPOError as e:
+            print(f"error: --at {e}", file=sys.stderr)
+            return 2
     rng = np.random.default_rng(args.seed)
     eps = rng.standard_normal((K, x0.shape[0]))
     if p.space.kind == "learned" and p.space.base.needs_reference:
@@ -148,7 +163,7 @@ def main(argv=None) -> int:
         field_change = gradient_field_change(p.space, x0, sigma, np.asarray(p.start_logps, np.float64),
                                              np.stack([p.data["len_c"], p.data["len_r"]], 1), eps)
     if args.gradient_only:
-        print(json.dumps({"recipe": args.recipe, "overrides": args.overrides, "space": p.space.describe(),
+        print(json.dumps({"recipe": args.recipe, "overrides": args.overrides, "at": args.at, "space": p.space.describe(),
                           "sigma": sigma, "gradient_field_change": field_change}))
         return 0
     members = np.concatenate([x0 + sigma * eps, x0 - sigma * eps, x0[None]]).astype(np.float32)  # (2K + 1, d)
@@ -216,7 +231,7 @@ def main(argv=None) -> int:
                                    for s in range(S) for t in range(s + 1, S)]))
             for i, scheme in enumerate(schemes)}
     out = {
-        "recipe": args.recipe, "overrides": args.overrides, "space": p.space.describe(), "dim": int(x0.shape[0]),
+        "recipe": args.recipe, "overrides": args.overrides, "at": args.at, "space": p.space.describe(), "dim": int(x0.shape[0]),
         "sigma": sigma, "directions": K, "repeats": S, "episodes": E, "agents_trained": n_agents,
         "fixed": {"mean": float(x0_fit.mean()), "sd_total": total_var**0.5, "sd_evaluation": eval_var**0.5,
                   "sd_training": max(total_var - eval_var, 0.0) ** 0.5, "sd_per_episode": per_episode_sd},

@@ -83,29 +83,6 @@ def place(value, null) -> dict:
             "p_low": float((np.sum(null <= value) + 1) / (n + 1))}
 
 
-def load_answer(path, space):
-    """An objective file from a search of ``space``: its flat parameters must have the space's dimension and
-    its learned functions the space's input normalisation (the same start, read on the same pairs)."""
-    import mpo
-    from mpo.errors import ConfigError
-    from mpo.learned_objective import flat_params
-
-    obj = mpo.load_objective(path)
-    try:
-        theta = flat_params(obj)
-    except ConfigError:
-        raise ConfigError(f"{path}: {obj.name} has no learned part; a null control reads learned-space answers") from None
-    base = space.base
-    same = theta.size == space.dim and obj.name == base.name and all(
-        np.isclose(obj.params[k].shift, base.params[k].shift, rtol=1e-5) and np.isclose(obj.params[k].scale, base.params[k].scale, rtol=1e-5)
-        for k in ("g", "psi", "phi_inv") if hasattr(base.params.get(k), "shift"))
-    if not same:
-        raise ConfigError(f"{path}: not an answer of this recipe's space ({obj.name}, {theta.size} coordinates and its input "
-                          f"norms, against {base.name}, {space.dim} and the recipe's): pass the recipe it was searched with "
-                          f"(and its dataset overrides)")
-    return obj, theta
-
-
 def answer_labels(paths) -> list[tuple[str, str]]:
     """(label, path) per answer: the file's stem, or its run folder's name for a run's objective.json;
     made unique with a count."""
@@ -180,6 +157,7 @@ def main(argv=None) -> int:
 
     from bench_mujoco.discover import load_recipe, prepare
     from bench_mujoco.discover_recipe import resolved
+    from bench_mujoco.found import answer_point
     from bench_mujoco.xla_cpu import pin_xla_cpu
     from mpo.errors import MPOError
     from mpo.provenance import git_commit, machine, versions
@@ -194,7 +172,7 @@ def main(argv=None) -> int:
         t0 = time.time()
         p = prepare(r, args.recipe)
         lengths = np.stack([p.data["len_c"], p.data["len_r"]], 1)
-        answers = {label: read_answer(*load_answer(a, p.space), p, lengths) for label, a in answer_labels(args.answer)}
+        answers = {label: read_answer(*answer_point(a, p.space), p, lengths) for label, a in answer_labels(args.answer)}
     except MPOError as e:
         print(e, file=sys.stderr)
         return 2

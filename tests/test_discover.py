@@ -497,6 +497,33 @@ def test_fitness_noise_gradient_field_change_on_the_toy(tmp_path, capsys):
     assert np.mean(change[0.1]) > np.mean(change[0.01])
 
 
+def test_fitness_noise_measures_at_an_answer_and_refuses_another_space(tmp_path, capsys):
+    """benchmarks/fitness_noise.py --at FILE measures at a learned answer's point instead of the start (the
+    same directions give another gradient field change there), and a coefficient-space file is refused
+    with its name and exit 2."""
+    from bench_mujoco.discover import load_recipe, prepare
+    from bench_mujoco.discover_recipe import resolved
+    from mpo.objective_file import save_objective
+
+    fitness_noise = benchmark_script("fitness_noise")
+    overrides = [f"output_dir={tmp_path / 'x'}", f"dataset.cache_dir={tmp_path / 'cache'}", *LEARNED_TOY]
+    p = prepare(resolved(load_recipe(TOY, overrides), str(TOY)), str(TOY))
+    theta = np.array(p.space.x0, np.float64)
+    theta[2 * 9] = 1.0  # g's first hidden output weight (after w_in and b_in, 9 units each): g bent off log sigmoid
+    save_objective(p.space.objective(theta), tmp_path / "moved.json")
+    read = {}
+    for at in (None, tmp_path / "moved.json"):
+        args = ["--recipe", str(TOY), "-K", "3", "--gradient-only", *(["--at", str(at)] if at else []), *overrides]
+        assert fitness_noise.main(args) == 0
+        out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        assert out["at"] == (str(at) if at else None)
+        read[at is None] = np.array(out["gradient_field_change"])
+    assert np.all(np.isfinite(read[False])) and not np.allclose(read[False], read[True])
+    cpo_file = ROOT / "recipes" / "discover" / "found" / "tla-noisy03-cpu.json"
+    assert fitness_noise.main(["--recipe", str(TOY), "--gradient-only", "--at", str(cpo_file), *overrides]) == 2
+    assert "tla-noisy03-cpu.json: cpo has no learned part" in capsys.readouterr().err
+
+
 def test_null_search_places_an_answer_in_the_pure_noise_distribution(tmp_path, capsys):
     """benchmarks/null_search.py on the toy learned space: pure-noise searches move from the start (their
     readings computed by ``bench_mujoco.found.slopes``), an answer moved beyond their reach (the SFT
