@@ -35,7 +35,8 @@ Run folder (``output_dir``):
     tuning/<setting>/<row>/          with comparison.tuning: each baseline's coefficient search (a run folder)
     tuning.json                      each baseline's start and tuned values per setting, and its budget
     comparison/                      a bench run folder (table.md, plot.png, results.json, ...)
-    table.md                         the comparison's table, the verdict and every row's tuning budget
+    table.md                         the comparison's table, the verdict (every setting compared: ``judge``)
+                                     and every row's tuning budget
     DONE                             written last
 
 Interrupted, the same command resumes: from the last finished generation (ending where an
@@ -461,12 +462,32 @@ def plot_landscape(objectives: dict, logps: np.ndarray, path) -> Path:
 
 
 def judge(results: dict, setting: str, label: str) -> dict:
-    """Does ``label`` beat the best other row on ``setting`` by more than two combined standard errors
-    (the thesis's finding on the setting searched), or fall below it by more (the goal's other half)?"""
+    """The thesis's finding, read from a comparison's cells: on ``setting`` (the one searched) does ``label``
+    beat the best other row by more than two combined standard errors, or fall below it by more; and on
+    every other setting compared (``other_settings``), is it no worse than the best by more than two
+    (the goal's other half)? A search's setting left out of ``comparison.settings`` gets no verdict."""
+    v = judge_setting(results, setting, label)
+    if v is None:
+        v = {"text": f"Not compared on {setting}, the setting searched (comparison.settings leaves it out): "
+                     f"no verdict there.", "beats_best_baseline": None}
+    compared = dict.fromkeys(c["setting"] for c in [*results["cells"], *results.get("diverged", ())])
+    rest = {s: judge_setting(results, s, label) for s in compared if s != setting}
+    rest = {s: x for s, x in rest.items() if x is not None}
+    if rest:
+        v["text"] += "".join(f"\n\n{x['text']}" for x in rest.values())
+        v["other_settings"] = {s: {k: y for k, y in x.items() if k != "text"} for s, x in rest.items()}
+    return v
+
+
+def judge_setting(results: dict, setting: str, label: str) -> dict | None:
+    """``label`` against the best other row on one setting (None: ``label`` was not trained there)."""
     cells = [c for c in results["cells"] if c["setting"] == setting]
     mine = next((c for c in cells if c["objective"] == label), None)
-    if mine is None:  # its training diverged: the bench recorded it instead of a return
-        why = next((d["reason"] for d in results.get("diverged", ()) if (d["objective"], d["setting"]) == (label, setting)), "")
+    if mine is None:
+        why = next((d["reason"] for d in results.get("diverged", ()) if (d["objective"], d["setting"]) == (label, setting)), None)
+        if why is None:
+            return None
+        # its training diverged: the bench recorded it instead of a return
         return {"text": f"On {setting}: {label} diverged in training, so it beats nothing: {why[:300]}",
                 "beats_best_baseline": False, "worse_than_best_baseline": True, "diverged": True}
     others = [c for c in cells if c["objective"] != label]

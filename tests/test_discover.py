@@ -650,3 +650,14 @@ def test_judge_needs_more_than_two_combined_standard_errors_and_a_diverged_row_b
                                                "reason": "agent 3: the loss or its gradient is not finite"}]}
     v = judge(gone, "noisy", "found")
     assert v["beats_best_baseline"] is False and v["diverged"] and "agent 3" in v["text"]
+    # the other settings compared: no worse than their best by more than two combined SE (the goal's other half)
+    cells.append({"setting": "base", "objective": "found", "mean": 4700.0, "se": 100.0, "n_agents": 16})
+    v = judge({"cells": cells}, "noisy", "found")
+    assert v["worse_than_best_baseline"] is True and v["other_settings"]["base"]["worse_than_best_baseline"] is True
+    assert v["other_settings"]["base"]["best_baseline"] == "DPO" and "\n\nOn base: found 4700" in v["text"]
+    cells[-1]["mean"] = 4900.0
+    assert judge({"cells": cells}, "noisy", "found")["other_settings"]["base"]["worse_than_best_baseline"] is False
+    # a comparison that leaves the searched setting out gives no verdict on it, and reads the others
+    v = judge({"cells": [c for c in cells if c["setting"] == "base"]}, "mixed", "found")
+    assert v["beats_best_baseline"] is None and v["text"].startswith("Not compared on mixed")
+    assert "diverged" not in v["text"] and "base" in v["other_settings"]
