@@ -29,12 +29,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", help="finished mpo bench run folders")
     ap.add_argument("--discovered", metavar="LABEL", help="a row to judge against the best other row")
-    ap.add_argument("--setting", help="the setting of --discovered's verdict (default: each setting)")
+    ap.add_argument("--setting", help="the setting --discovered was searched on: its verdict, then the others (default: each setting)")
     ap.add_argument("--out", help="also write the table (markdown) here")
     ap.add_argument("--plot", help="also draw the pooled cells as the bench's bar plot (PNG) here")
     args = ap.parse_args(argv)
 
-    from bench_mujoco.discover import judge
+    from bench_mujoco.discover import judge, judge_setting
     from bench_mujoco.report import plot, table_markdown
     from mpo.statistics import mean_se
 
@@ -71,8 +71,12 @@ def main(argv=None) -> int:
                           list(diverged.values()))
     text += f"\nPooled seeds: {', '.join(map(str, seeds))} ({', '.join(args.runs)}).\n"
     if args.discovered:
-        for s in [args.setting] if args.setting else settings:
-            text += "\n" + judge({"cells": pooled, "diverged": list(diverged.values())}, s, args.discovered)["text"] + "\n"
+        results = {"cells": pooled, "diverged": list(diverged.values())}
+        if args.setting:  # the setting searched, then the others (``judge``)
+            text += "\n" + judge(results, args.setting, args.discovered)["text"] + "\n"
+        else:
+            readings = [judge_setting(results, s, args.discovered) for s in settings]
+            text += "".join("\n" + x["text"] + "\n" for x in readings if x is not None)
     print(text, end="")
     if args.out:
         Path(args.out).write_text(text)

@@ -325,6 +325,7 @@ def test_runs_at_other_seeds_pool_into_one_table(bench, tmp_path, capsys):
                         "--out", str(tmp_path / "pooled.md")]) == 0
     text = (tmp_path / "pooled.md").read_text()
     assert "over 4 agents" in text and "Pooled seeds: 2, 3" in text and "On noisy: ORPO " in text
+    assert text.index("On noisy: ORPO ") < text.index("On mixed: ORPO ")  # the setting searched, then the others
     a = json.loads((bench.run / "results.json").read_text())["cells"]
     b = json.loads((other / "results.json").read_text())["cells"]
     x, y = (next(c for c in cs if (c["setting"], c["objective"]) == ("mixed", "DPO")) for cs in (a, b))
