@@ -69,16 +69,18 @@ def load_recipe(path, overrides=()) -> DiscoverRecipe:
     return load(path, list(overrides), kind="discover")
 
 
-def answer_metadata(r: DiscoverRecipe, folder: RunFolder, generations: list[dict]) -> dict:
+def answer_metadata(r: DiscoverRecipe, folder: RunFolder, generations: list[dict], search_s: float) -> dict:
     """Where an answer came from, carried inside its objective file, so that a copy of the file (as in
     recipes/discover/found/) stays traceable to its search when the run folder is gone."""
+    from .runner import dataset_seed
+
     run = json.loads(folder.file("run.json").read_text())
     machine = run.get("machine", {})
     return {"found_by": "mpo discover", "recipe": r.name, "setting": r.setting.name, "seed": r.seed,
-            "dataset_seed": r.seed if r.dataset.seed is None else r.dataset.seed,
+            "dataset_seed": dataset_seed(r),
             "space": r.search.space, "init": r.search.init if r.search.space == "learned" else None,
             "generations": len(generations), "population": r.strategy.population,
-            "search_s": round(sum(g["wall_s"] for g in generations), 1),
+            "search_s": round(search_s, 1),
             "final_mean_fitness": generations[-1]["mean"] if generations else None,
             "git_commit": run.get("git_commit"), "time_utc": run.get("time_utc"),
             "cpu": f"{machine.get('cpu_model')} {machine.get('cpu_family_model')}"}
@@ -127,7 +129,7 @@ def run(recipe: DiscoverRecipe | str | os.PathLike, overrides=(), source: str | 
     from mpo.objective_file import save_objective
 
     found = space.objective(result.mean)
-    save_objective(found, folder.file("objective.json"), answer_metadata(r, folder, result.generations))
+    save_objective(found, folder.file("objective.json"), answer_metadata(r, folder, result.generations, search_s))
     plot_fitness(folder.file("fitness.png"), result.generations, r.name, FITNESS)
     plot_landscape({"start: " + space.describe(): space.base, "found: " + _short(space, result.mean): found},
                    p.start_logps, folder.file("landscape.png"))
