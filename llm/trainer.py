@@ -12,7 +12,10 @@ TRL 1.x has no loss hook, so ``compute_loss`` is overridden (FACTS.md, "TRL 1.x"
   weights with the adapters disabled (or, when training continues an adapter, TRL's frozen "ref"
   copy of it);
 * ``progress = state.global_step / state.max_steps`` is passed for temporally-aware objectives;
-* the loss is ``objective.terms(batch)["loss"].mean()``.
+* the loss is ``objective.terms(batch)["loss"].mean()``;
+* on CPU the fused head scores only the completion positions, as TRL does on Triton devices
+  (``compact_scoring``): the same losses, gradients within float32 rounding, 0.6-0.7x the step time on
+  SmolLM2-135M.
 
 Logged metrics: TRL's (rewards/chosen, rewards/rejected, rewards/accuracies, rewards/margins,
 logps/chosen, logps/rejected, logits/chosen, logits/rejected, entropy, mean_token_accuracy,
@@ -36,6 +39,7 @@ import torch
 from accelerate.utils import is_peft_model
 from trl import DPOConfig, DPOTrainer
 from trl.trainer import dpo_trainer as _dpo_module
+from trl.trainer import utils as _trl_utils
 
 import mpo
 from mpo.errors import ConfigError
@@ -48,6 +52,23 @@ NON_FINITE_FIX = ("Lower the stage's learning_rate (or the objective's beta), ke
                   "train in fp32/bf16 rather than fp16")
 
 _NON_MODEL_KEYS = {"completion_mask", "ref_chosen_logps", "ref_rejected_logps"}
+
+
+@contextlib.contextmanager
+def compact_scoring():
+    """TRL's fused LM head projects only the positions that have a label on Triton devices, and every
+    position elsewhere (so that compiled backends such as Neuron keep one tile shape). In eager CPU mode
+    the compact path gives the same log-likelihoods (the gradients differ by float32 rounding, the
+    projection's row blocks being other ones) and skips the prompt and padding positions: about half of
+    them on the verifiable-instruction bench, 0.6-0.7x the time of a forward and backward
+    (``benchmarks/lm_head_scoring.py``). Inside this context CPU tensors take it too; other devices keep
+    TRL's choice."""
+    choose = getattr(_trl_utils, "_use_triton", None)
+    if choose is None:  # a TRL without this switch: its own choice stands (tests check that it is there)
+        yield
+        return
+    with mock.patch.object(_trl_utils, "_use_triton", lambda device: device.type == "cpu" or choose(device)):
+        yield
 
 
 def as_objective(objective: Any) -> mpo.Objective:
@@ -199,6 +220,11 @@ class MPOTrainer(DPOTrainer):
         self.stage_totals()["reference_forward_passes"] += 1
         return self.compute_ref_log_probs(self.ref_model if self.ref_model is not None else self.model, inputs)
 
+    def compute_ref_log_probs(self, model, inputs):
+        # Also reached from TRL's precompute_ref_log_probs, inside DPOTrainer.__init__.
+        with compact_scoring():
+            return super().compute_ref_log_probs(model, inputs)
+
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         mode = "train" if self.model.training else "eval"
         obj = self.objective
@@ -213,7 +239,8 @@ class MPOTrainer(DPOTrainer):
         completion_mask = inputs["completion_mask"]
         shift_mask = completion_mask[..., 1:]
         labels = inputs["input_ids"].masked_fill(completion_mask == 0, -100)
-        outputs = model(**model_kwargs, labels=labels, fused_lm_head=True)
+        with compact_scoring():
+            outputs = model(**model_kwargs, labels=labels, fused_lm_head=True)
         seq_len = shift_mask.size(1)
         per_token_logps = outputs.log_probs[:, -seq_len:]
         logps = (per_token_logps * shift_mask).sum(dim=1)

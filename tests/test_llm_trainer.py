@@ -14,12 +14,15 @@
 
 plus: a reference-free objective runs no reference forward pass and loads no reference model; TA-MPO
 gets progress = global_step / max_steps and logs alpha, sft and po; conversational data goes through the
-chat template; gradient checkpointing leaves loss and gradients unchanged.
+chat template; gradient checkpointing leaves loss and gradients unchanged; on CPU the fused head scores
+only the completion positions (``compact_scoring``) and gives what TRL's every-position scoring gives.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
+from unittest import mock
 
 import pytest
 
@@ -34,7 +37,7 @@ from peft import LoraConfig  # noqa: E402
 from trl import DPOConfig, DPOTrainer  # noqa: E402
 
 import mpo  # noqa: E402
-from llm.trainer import MPOTrainer  # noqa: E402
+from llm.trainer import MPOTrainer, compact_scoring  # noqa: E402
 from mpo.errors import ConfigError  # noqa: E402
 
 TOL = 1e-6
@@ -388,3 +391,48 @@ def test_precomputed_reference_gives_the_same_loss(base, tok, rows, tmp_path):
     batch_a = {k: v for k, v in batch_b.items() if not k.startswith("ref_")}
     assert_same(*loss_and_grads(a, batch_a), *loss_and_grads(b, batch_b), tol=1e-5)
     assert b.reference_forward_passes == 0 and a.reference_forward_passes == 1
+
+
+def test_compact_scoring_projects_only_the_completion_and_changes_nothing(base, tok, rows):
+    from trl.trainer import utils as trl_utils
+
+    assert callable(getattr(trl_utils, "_use_triton", None)), "TRL moved its compact switch: compact_scoring is a no-op"
+    t = MPOTrainer(copy.deepcopy(base), args=cfg(beta=0.3), train_dataset=rows, processing_class=tok,
+                   peft_config=lora(), objective=mpo.objective("dpo", beta=0.3))
+    perturb_lora(t.model)
+    batch = first_batch(t)
+    model_kwargs = {k: v for k, v in batch.items() if k != "completion_mask"}
+    labels = batch["input_ids"].masked_fill(batch["completion_mask"] == 0, -100)
+    scored_rows = []
+    original_apply = trl_utils._ChunkedLogProbFunction.apply
+
+    def counting_apply(hidden, *a):
+        scored_rows.append(hidden.shape[0])
+        return original_apply(hidden, *a)
+
+    def forward_backward(compact):
+        t.model.train()
+        t.model.zero_grad(set_to_none=True)
+        with compact_scoring() if compact else contextlib.nullcontext(), \
+                mock.patch.object(trl_utils._ChunkedLogProbFunction, "apply", counting_apply):
+            out = t.model(**model_kwargs, labels=labels, fused_lm_head=True, use_cache=False)
+        out.log_probs.sum().backward()
+        grads = {n: p.grad.detach().clone() for n, p in t.model.named_parameters() if p.grad is not None}
+        return out, grads
+
+    full, full_grads = forward_backward(compact=False)
+    compact, compact_grads = forward_backward(compact=True)
+    positions = labels[:, 1:].numel()
+    labelled = int((labels[:, 1:] != -100).sum())
+    assert scored_rows == [positions, labelled] and labelled < positions  # only the completion was projected
+    for field in ("log_probs", "entropy", "mean_logits"):
+        torch.testing.assert_close(getattr(compact, field), getattr(full, field), rtol=1e-6, atol=1e-6)
+    assert torch.equal(compact.is_top1, full.is_top1)
+    assert set(compact_grads) == set(full_grads) and compact_grads
+    for n in full_grads:
+        torch.testing.assert_close(compact_grads[n], full_grads[n], rtol=1e-6, atol=1e-7)
+    # and the trainer's own passes take the compact path: the loss, and the reference forward
+    scored_rows.clear()
+    with mock.patch.object(trl_utils._ChunkedLogProbFunction, "apply", counting_apply):
+        t.compute_loss(t.model, batch)
+    assert scored_rows == [labelled, labelled]
