@@ -8,7 +8,9 @@ Three trainers on the same model (default: a tiny Llama with random weights, bui
 real one, a shipped name, a Hub id or a folder), the same LoRA settings and the same preference data
 (default: tests/tiny_lm.py's synthetic rows; ``--data``: a JSON Lines file of prompt/chosen/rejected):
 
-    trl-dpo     trl.DPOTrainer, loss_type="sigmoid"
+    trl-dpo     trl.DPOTrainer, loss_type="sigmoid", its steps inside ``llm.trainer.compact_scoring`` as
+                MPOTrainer's are (so the ratio is the trainer's own cost; ``--trl-as-shipped``: TRL's
+                every-position LM-head scoring on CPU, whose cost benchmarks/lm_head_scoring.py measures)
     mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
     mpo-<free>  llm.MPOTrainer with a reference-free objective    (goal: <= 0.75 x dpo: no reference pass)
 
@@ -22,6 +24,7 @@ median step times. Nothing is downloaded.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import json
 import os
@@ -56,6 +59,8 @@ def main(argv=None) -> int:
     p.add_argument("--data", help="preference rows (JSON Lines) instead of the synthetic ones")
     p.add_argument("--lora-r", type=int, default=8)
     p.add_argument("--max-length", type=int, default=None)
+    p.add_argument("--trl-as-shipped", action="store_true",
+                   help="time DPOTrainer without compact_scoring (on CPU it then scores every position)")
     p.add_argument("--json", help="also write the measurements to this file")
     args = p.parse_args(argv)
 
@@ -67,6 +72,7 @@ def main(argv=None) -> int:
     import mpo
     import tiny_lm
     from llm import MPOTrainer
+    from llm.trainer import compact_scoring
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -122,9 +128,11 @@ def main(argv=None) -> int:
     def step(n, i):
         t = trainers[n]
         inputs = batches[n][i % len(batches[n])]
+        scoring = compact_scoring() if n == "trl-dpo" and not args.trl_as_shipped else contextlib.nullcontext()
         sync()
         t0 = time.perf_counter()
-        t.training_step(t.model, inputs)
+        with scoring:
+            t.training_step(t.model, inputs)
         t.optimizer.step()
         t.lr_scheduler.step()
         t.model.zero_grad(set_to_none=True)
@@ -157,6 +165,7 @@ def main(argv=None) -> int:
         "device": "cuda" if torch.cuda.is_available() else f"cpu ({torch.get_num_threads()} threads)",
         "model": ({"name": args.model} if args.model else {"hidden": args.hidden, "layers": args.layers})
         | {"batch_pairs": args.batch, "lora_r": args.lora_r, "data": args.data or "tiny_lm.preference_rows"},
+        "trl_dpo_scoring": "every position (as shipped)" if args.trl_as_shipped else "compact_scoring",
         "median_step_ms": {n: statistics.median(v) * 1e3 for n, v in per_round.items()},
         "mpo_dpo_over_trl_dpo": ratio("mpo-dpo", "trl-dpo"),
         f"{free}_over_mpo_dpo": ratio(free, "mpo-dpo"),

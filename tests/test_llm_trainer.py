@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import json
 from unittest import mock
 
 import pytest
@@ -436,3 +437,23 @@ def test_compact_scoring_projects_only_the_completion_and_changes_nothing(base, 
     with mock.patch.object(trl_utils._ChunkedLogProbFunction, "apply", counting_apply):
         t.compute_loss(t.model, batch)
     assert scored_rows == [labelled, labelled]
+
+
+def test_lm_head_scoring_benchmark_compares_both_ways(tmp_path, capsys):
+    """benchmarks/lm_head_scoring.py on a tiny saved Llama: a line per batch, the same losses both ways,
+    and the ratio written out."""
+    from conftest import benchmark_script
+    from llm_helpers import save_tiny_model, write_rows
+
+    model = save_tiny_model(tmp_path / "model")
+    data = write_rows(tmp_path / "rows.jsonl", n=16)
+    out = tmp_path / "scoring.json"
+    rc = benchmark_script("lm_head_scoring").main(["--model", str(model), "--data", str(data), "--batch", "4",
+                                                   "--batches", "2", "--rounds", "1", "--threads", "1",
+                                                   "--lora-r", "4", "--json", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert printed.count("round 1 batch") == 2 and "compact / every position" in printed
+    res = json.loads(out.read_text())
+    assert res["losses_identical"] and res["largest_gradient_difference"] <= 1e-5
+    assert len(res["seconds"]["every"]) == len(res["seconds"]["compact"]) == 2 and res["compact_over_every"] > 0
