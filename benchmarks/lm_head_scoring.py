@@ -10,7 +10,8 @@ chosen and rejected concatenated by TRL's collator, summed completion log-likeli
 batch's padded, real and completion token counts, both losses, whether every LoRA gradient is bit for bit
 the same and the largest difference (relative to the largest entry), and the median ratio of the times
 (compact / every position). Exit 1 if a loss differs or a gradient by more than 1e-5: not the same
-computation. Nothing is downloaded.
+computation; exit 2, naming the file or row, if the data or the model cannot be read (the data is
+checked row by row by ``llm.data`` first). Nothing is downloaded.
 """
 
 from __future__ import annotations
@@ -34,6 +35,16 @@ os.environ.setdefault("TQDM_DISABLE", "1")
 
 
 def main(argv=None) -> int:
+    from mpo.errors import MPOError
+
+    try:
+        return measure(argv)
+    except MPOError as e:  # a missing or malformed data file, a model that cannot be loaded
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+def measure(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default="smollm2-135m-instruct", help="a shipped name, a Hub id or a folder")
     p.add_argument("--data", required=True, help="preference rows (JSON Lines of prompt/chosen/rejected)")
@@ -47,20 +58,20 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     import torch
-    from datasets import Dataset
     from peft import LoraConfig
     from trl import DPOConfig
 
     import mpo
+    from llm.data import prepare_dataset
     from llm.hf import load_causal_lm, load_tokenizer
+    from llm.recipe import DatasetSpec
     from llm.trainer import MPOTrainer, compact_scoring
 
     torch.set_num_threads(args.threads)
+    data = prepare_dataset(DatasetSpec(name=args.data), seed=0, shuffle=False)  # checked row by row, before the model loads
     fix = "pass a shipped name, a folder, or a Hub id with the Hub reachable"
     tok = load_tokenizer(args.model, "--model", fix)
     model = load_causal_lm(args.model, "--model", fix, dtype=torch.float32)
-    rows = [json.loads(x) for x in Path(args.data).read_text(encoding="utf-8").splitlines() if x.strip()]
-    data = Dataset.from_list([{k: r[k] for k in ("prompt", "chosen", "rejected")} for r in rows])
     config = DPOConfig(output_dir=tempfile.mkdtemp(prefix="mpo-bench-"), per_device_train_batch_size=args.batch,
                        max_length=args.max_length, report_to="none", save_strategy="no", use_cpu=True,
                        disable_tqdm=True, seed=0)

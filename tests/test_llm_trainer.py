@@ -457,3 +457,8 @@ def test_lm_head_scoring_benchmark_compares_both_ways(tmp_path, capsys):
     res = json.loads(out.read_text())
     assert res["losses_identical"] and res["largest_gradient_difference"] <= 1e-5
     assert len(res["seconds"]["every"]) == len(res["seconds"]["compact"]) == 2 and res["compact_over_every"] > 0
+    bad = tmp_path / "bad.jsonl"
+    bad.write_text('{"prompt": "a", "chosen": "b", "rejected": "c"}\n{not json\n')
+    for data in (bad, tmp_path / "missing.jsonl"):  # refused with exit 2, the file named
+        assert benchmark_script("lm_head_scoring").main(["--model", str(model), "--data", str(data)]) == 2
+        assert str(data) in capsys.readouterr().err
