@@ -20,7 +20,6 @@ import argparse
 import contextlib
 import json
 import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -66,6 +65,7 @@ def measure(argv=None) -> int:
     from llm.hf import load_causal_lm, load_tokenizer
     from llm.recipe import DatasetSpec
     from llm.trainer import MPOTrainer, compact_scoring
+    from mpo.provenance import machine
 
     torch.set_num_threads(args.threads)
     data = prepare_dataset(DatasetSpec(name=args.data), seed=0, shuffle=False)  # checked row by row, before the model loads
@@ -118,7 +118,7 @@ def measure(argv=None) -> int:
                   f"(largest difference {grad_diff:.1e} of the largest entry)", flush=True)
     ratio = statistics.median(c / e for e, c in zip(times["every"], times["compact"]))
     res = {"model": args.model, "data": args.data, "batch_pairs": args.batch, "lora_r": args.lora_r,
-           "threads": torch.get_num_threads(), "cpu": platform.processor() or platform.machine(),
+           "threads": torch.get_num_threads(), "machine": machine(),
            "seconds": times, "compact_over_every": ratio, "losses_identical": same_loss,
            "gradients_identical": bool(identical), "largest_gradient_difference": worst}
     print(f"\ncompact / every position: {ratio:.3f} (median over {len(times['every'])} forward-backward pairs); "

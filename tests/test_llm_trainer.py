@@ -456,6 +456,7 @@ def test_lm_head_scoring_benchmark_compares_both_ways(tmp_path, capsys):
     assert printed.count("round 1 batch") == 2 and "compact / every position" in printed
     res = json.loads(out.read_text())
     assert res["losses_identical"] and res["largest_gradient_difference"] <= 1e-5
+    assert "cpu_family_model" in res["machine"]  # the host recorded, as every run records it
     assert len(res["seconds"]["every"]) == len(res["seconds"]["compact"]) == 2 and res["compact_over_every"] > 0
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"prompt": "a", "chosen": "b", "rejected": "c"}\n{not json\n')
