@@ -133,6 +133,7 @@ class TrainingSpec:
     save_total_limit: int | None = 2
     eval_steps: int | None = None
     precompute_ref_log_probs: bool = False
+    shared_prompt: bool = False
     dataloader_num_workers: int = 0
     report_to: list[str] = field(default_factory=list)
     use_cpu: bool = False
@@ -234,7 +235,13 @@ def _stage_objective(r: LLMRecipe, i: int, source: str) -> "mpo.Objective":
 
 def _stage_training(r: LLMRecipe, i: int, source: str) -> TrainingSpec:
     merged = {**to_dict(r.training), **r.stages[i].training}
-    return build(TrainingSpec, merged, source, f"stages.{i}.training")
+    t = build(TrainingSpec, merged, source, f"stages.{i}.training")
+    attention = r.model.attn_implementation
+    if t.shared_prompt and attention not in (None, "sdpa", "eager"):  # None: transformers' default, sdpa
+        raise fail(source, "training.shared_prompt",
+                   f"needs an attention that takes a 4-D mask (sdpa or eager), but model.attn_implementation is "
+                   f"{attention!r}: set shared_prompt: false or attn_implementation: sdpa")
+    return t
 
 
 def is_two_step(obj: "mpo.Objective") -> bool:

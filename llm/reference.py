@@ -10,7 +10,7 @@ would compute the same numbers once per cell. ``precompute`` computes them once 
 exactly as a training run of ``recipe`` does it) and writes them as the columns ``ref_chosen_logps``
 and ``ref_rejected_logps``; ``llm.data`` keeps those columns and ``MPOTrainer`` then runs no reference
 forward. ``signature(recipe)`` says which runs may share them: the same start model, tokenizer, chat
-template and truncation.
+template, truncation and layout (``training.shared_prompt``).
 """
 
 from __future__ import annotations
@@ -30,7 +30,8 @@ def signature(r) -> str:
     t = r.stage_training(i)
     doc = {"model": {k: v for k, v in to_dict(r.model).items() if k not in ("is_sft_checkpoint",)},
            "tokenizer": to_dict(r.tokenizer), "max_length": t.max_length,
-           "truncation_mode": t.extra.get("truncation_mode", "keep_start")}
+           "truncation_mode": t.extra.get("truncation_mode", "keep_start"),
+           "shared_prompt": t.shared_prompt}  # the layout: the last float32 digits of the log-likelihoods
     return json.dumps(doc, sort_keys=True)
 
 
@@ -61,7 +62,7 @@ def precompute(recipe, overrides, data_in: Path, data_out: Path) -> dict:
                      bf16=t.precision == "bf16", fp16=t.precision == "fp16", report_to="none", disable_tqdm=True,
                      **{k: v for k, v in t.extra.items() if k == "truncation_mode"})
     trainer = MPOTrainer(load_model(r.model), args=args, train_dataset=train_ds, processing_class=tokenizer,
-                         objective=mpo.objective("dpo"))
+                         objective=mpo.objective("dpo"), shared_prompt=t.shared_prompt)
     ds = trainer.train_dataset
     rows = [json.loads(line) for line in Path(data_in).read_text(encoding="utf-8").splitlines() if line.strip()]
     if len(ds) != len(rows):  # the trainer dropped rows (a prompt filling max_length): no safe alignment

@@ -285,7 +285,8 @@ def train_stage(run: LLMRun, i: int, model, callbacks=(), show_progress: bool = 
     log.info("stage %d/%d %s: objective %s", i + 1, len(r.stages), st.name, obj.describe())
     trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=run.train_ds, eval_dataset=run.eval_ds,
                          processing_class=run.tokenizer, peft_config=peft_config,
-                         callbacks=[mlog.callback, *callbacks], objective=obj)
+                         callbacks=[mlog.callback, *callbacks], objective=obj,
+                         shared_prompt=r.stage_training(i).shared_prompt)
     if not show_progress:
         from transformers.trainer_callback import PrinterCallback, ProgressCallback
 

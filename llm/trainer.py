@@ -15,7 +15,9 @@ TRL 1.x has no loss hook, so ``compute_loss`` is overridden (FACTS.md, "TRL 1.x"
 * the loss is ``objective.terms(batch)["loss"].mean()``;
 * on CPU the fused head scores only the completion positions, as TRL does on Triton devices
   (``compact_scoring``): the same losses, gradients within float32 rounding, 0.6-0.7x the step time on
-  SmolLM2-135M.
+  SmolLM2-135M;
+* with ``shared_prompt=True`` each pair is one row, its prompt computed once for both answers
+  (``llm.shared_prompt``): the same log-likelihoods on about 0.6-0.75 of the positions.
 
 Logged metrics: TRL's (rewards/chosen, rewards/rejected, rewards/accuracies, rewards/margins,
 logps/chosen, logps/rejected, logits/chosen, logits/rejected, entropy, mean_token_accuracy,
@@ -42,9 +44,8 @@ from trl.trainer import dpo_trainer as _dpo_module
 from trl.trainer import utils as _trl_utils
 
 import mpo
-from mpo.errors import ConfigError
-
-from mpo.errors import NonFiniteError
+from llm import shared_prompt as _shared
+from mpo.errors import ConfigError, NonFiniteError
 
 log = logging.getLogger("llm")
 
@@ -52,6 +53,7 @@ NON_FINITE_FIX = ("Lower the stage's learning_rate (or the objective's beta), ke
                   "train in fp32/bf16 rather than fp16")
 
 _NON_MODEL_KEYS = {"completion_mask", "ref_chosen_logps", "ref_rejected_logps"}
+_PACKABLE_KEYS = {"input_ids", "attention_mask"} | _NON_MODEL_KEYS  # a batch with more (images) keeps TRL's layout
 
 
 @contextlib.contextmanager
@@ -88,9 +90,10 @@ class MPOTrainer(DPOTrainer):
     """Preference optimisation with any ``mpo`` objective (Mirror Preference Optimization).
 
     Takes DPOTrainer's arguments plus ``objective`` (an ``mpo.Objective``, a name such as ``"ta_mpo"``,
-    a ``{"name", "params"}`` dict or an objective file path). The ``DPOConfig`` loss options
-    (``loss_type``, ``ld_alpha``, ``f_divergence_type``, ``use_weighting``) must stay at their
-    defaults: the objective is the loss.
+    a ``{"name", "params"}`` dict or an objective file path) and ``shared_prompt`` (the policy forward
+    computes each pair's prompt once: ``llm.shared_prompt``; needs sdpa or eager attention). The
+    ``DPOConfig`` loss options (``loss_type``, ``ld_alpha``, ``f_divergence_type``, ``use_weighting``)
+    must stay at their defaults: the objective is the loss.
     """
 
     _tag_names = ["trl", "mirror-preference-optimization"]
@@ -99,8 +102,13 @@ class MPOTrainer(DPOTrainer):
 
     def __init__(self, model, ref_model=None, args: DPOConfig | None = None, data_collator=None, train_dataset=None,
                  eval_dataset=None, processing_class=None, compute_metrics=None, callbacks=None,
-                 optimizers=(None, None), quantization_config=None, peft_config=None, *, objective):
+                 optimizers=(None, None), quantization_config=None, peft_config=None, *, objective,
+                 shared_prompt: bool = False):
         self.objective = as_objective(objective)
+        self.shared_prompt = bool(shared_prompt)
+        self.shared_prompt_batches = [0, 0]  # packed, kept in TRL's layout (a pair without a shared prompt)
+        if self.shared_prompt and not isinstance(model, str):  # before TRL's init, which may precompute
+            self._check_shared_prompt(model)
         if args is not None:
             bad = []
             if list(args.loss_type) != ["sigmoid"] or args.loss_weights not in (None, [1.0]):
@@ -142,9 +150,24 @@ class MPOTrainer(DPOTrainer):
         if is_peft_model(self.model) and "ref" in self.model.peft_config and not self.objective.needs_reference:
             # TRL copied the starting adapter as the reference; a reference-free objective never reads it.
             self.model.delete_adapter("ref")
+        if self.shared_prompt:
+            self._check_shared_prompt(self.model)
         self.reference_forward_passes = 0  # counted, so tests and benchmarks can see what ran
         self._step_loss = 0.0  # this optimizer step's loss, summed over its micro-batches
         self._totals_of = None  # the TrainerState the stage totals were last read from
+
+    @staticmethod
+    def _check_shared_prompt(model):
+        config = model.config
+        attention = getattr(config, "_attn_implementation", None)
+        if attention not in _shared.ATTENTION_WITH_MASKS:
+            raise ConfigError(f"training.shared_prompt needs an attention that takes a 4-D mask "
+                              f"({' or '.join(_shared.ATTENTION_WITH_MASKS)}); the model uses {attention!r}: set "
+                              "model.attn_implementation: sdpa, or shared_prompt: false")
+        text = config.get_text_config()
+        if hasattr(text, "output_router_logits") and getattr(text, "router_aux_loss_coef", 0.0):  # TRL's aux_loss_enabled
+            raise ConfigError("training.shared_prompt: the MoE load-balancing loss reads a 2-D attention mask; "
+                              "set shared_prompt: false for this model")
 
     # ------------------------------------------------------------------------------------------------
     # Whole-stage totals. They live in ``state.stateful_callbacks[STAGE_TOTALS]``, so every checkpoint's
@@ -221,9 +244,12 @@ class MPOTrainer(DPOTrainer):
         return self.compute_ref_log_probs(self.ref_model if self.ref_model is not None else self.model, inputs)
 
     def compute_ref_log_probs(self, model, inputs):
-        # Also reached from TRL's precompute_ref_log_probs, inside DPOTrainer.__init__.
-        with compact_scoring():
-            return super().compute_ref_log_probs(model, inputs)
+        # Also reached from TRL's precompute_ref_log_probs, inside DPOTrainer.__init__. TRL's code (the
+        # reference adapter, no grad) around the policy's own forward: its layout, its compact scoring.
+        def forward(**_):
+            return self.policy_forward(model, inputs)
+
+        return super().compute_ref_log_probs(forward, inputs)
 
     def compute_loss(self, model, inputs, return_outputs=False, num_items_in_batch=None):
         mode = "train" if self.model.training else "eval"
@@ -232,15 +258,8 @@ class MPOTrainer(DPOTrainer):
             self.stage_totals()  # after a resume: continue the stage's token count before logging it
         gather = self.accelerator.gather_for_metrics
 
-        model_kwargs = {k: v for k, v in inputs.items() if k not in _NON_MODEL_KEYS}
-        model_kwargs["use_cache"] = False
-        if self.aux_loss_enabled:
-            model_kwargs["output_router_logits"] = True
-        completion_mask = inputs["completion_mask"]
-        shift_mask = completion_mask[..., 1:]
-        labels = inputs["input_ids"].masked_fill(completion_mask == 0, -100)
-        with compact_scoring():
-            outputs = model(**model_kwargs, labels=labels, fused_lm_head=True)
+        outputs = self.policy_forward(model, inputs)
+        shift_mask = inputs["completion_mask"][..., 1:]
         seq_len = shift_mask.size(1)
         per_token_logps = outputs.log_probs[:, -seq_len:]
         logps = (per_token_logps * shift_mask).sum(dim=1)
@@ -279,9 +298,39 @@ class MPOTrainer(DPOTrainer):
         if return_outputs:
             # As DPOTrainer: the fused head builds no logits, so compute_metrics gets them from a second pass.
             with torch.no_grad():
-                outputs = model(**model_kwargs)
+                outputs = model(**self._model_kwargs(inputs))
             return loss, outputs
         return loss
+
+    def _model_kwargs(self, inputs) -> dict:
+        kwargs = {k: v for k, v in inputs.items() if k not in _NON_MODEL_KEYS}
+        kwargs["use_cache"] = False
+        if self.aux_loss_enabled:
+            kwargs["output_router_logits"] = True
+        return kwargs
+
+    def policy_forward(self, model, inputs):
+        """The policy's per-token outputs (``log_probs``, ``entropy``, ``mean_logits``, ``is_top1``) in
+        TRL's layout ``(2B, L - 1)``: TRL's padded rows, or with ``shared_prompt`` one packed row per pair
+        (``llm.shared_prompt``), unpacked; a batch that cannot be packed keeps TRL's layout."""
+        packed = None
+        if self.shared_prompt and set(inputs) <= _PACKABLE_KEYS:
+            packed = _shared.pack(inputs["input_ids"], inputs["attention_mask"], inputs["completion_mask"],
+                                  getattr(self.processing_class, "pad_token_id", None) or 0)
+            self.shared_prompt_batches[packed is None] += 1
+            if packed is None and self.shared_prompt_batches[1] == 1:
+                log.warning("shared_prompt: a batch whose chosen and rejected rows do not share a right-padded "
+                            "prompt is trained in TRL's layout (counted in trainer.shared_prompt_batches)")
+        with compact_scoring():
+            if packed is None:
+                labels = inputs["input_ids"].masked_fill(inputs["completion_mask"] == 0, -100)
+                return model(**self._model_kwargs(inputs), labels=labels, fused_lm_head=True)
+            out = model(input_ids=packed.input_ids, position_ids=packed.position_ids,
+                        attention_mask=packed.attention_mask, shift_labels=packed.shift_labels,
+                        fused_lm_head=True, use_cache=False)
+        return _trl_utils.FusedCausalLMOutput(
+            log_probs=_shared.unpack(packed, out.log_probs), entropy=_shared.unpack(packed, out.entropy),
+            mean_logits=_shared.unpack(packed, out.mean_logits), is_top1=_shared.unpack(packed, out.is_top1))
 
     # ------------------------------------------------------------------------------------------------
     @torch.no_grad()

@@ -439,27 +439,30 @@ def test_compact_scoring_projects_only_the_completion_and_changes_nothing(base, 
     assert scored_rows == [labelled, labelled]
 
 
-def test_lm_head_scoring_benchmark_compares_both_ways(tmp_path, capsys):
-    """benchmarks/lm_head_scoring.py on a tiny saved Llama: a line per batch, the same losses both ways,
-    and the ratio written out."""
+def test_policy_forward_benchmark_compares_the_three_ways(tmp_path, capsys):
+    """benchmarks/policy_forward.py on a tiny saved Llama: a line per batch, the same computation every way,
+    the ratios written out; bad data refused with exit 2."""
     from conftest import benchmark_script
     from llm_helpers import save_tiny_model, write_rows
 
     model = save_tiny_model(tmp_path / "model")
     data = write_rows(tmp_path / "rows.jsonl", n=16)
-    out = tmp_path / "scoring.json"
-    rc = benchmark_script("lm_head_scoring").main(["--model", str(model), "--data", str(data), "--batch", "4",
-                                                   "--batches", "2", "--rounds", "1", "--threads", "1",
-                                                   "--lora-r", "4", "--json", str(out)])
+    out = tmp_path / "forward.json"
+    rc = benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data), "--batch", "4",
+                                                  "--batches", "2", "--rounds", "1", "--threads", "1",
+                                                  "--lora-r", "4", "--json", str(out)])
     assert rc == 0
     printed = capsys.readouterr().out
-    assert printed.count("round 1 batch") == 2 and "compact / every position" in printed
+    assert printed.count("round 1 batch") == 2 and "compact / every" in printed and "shared / every" in printed
     res = json.loads(out.read_text())
-    assert res["losses_identical"] and res["largest_gradient_difference"] <= 1e-5
+    assert res["same_computation"] and res["largest_loss_difference"]["compact"] == 0.0
+    assert res["shared_batches"] == {"packed": 2, "kept_in_trl_layout": 0}  # the shared way really packed
     assert "cpu_family_model" in res["machine"]  # the host recorded, as every run records it
-    assert len(res["seconds"]["every"]) == len(res["seconds"]["compact"]) == 2 and res["compact_over_every"] > 0
+    assert all(len(res["seconds"][w]) == 2 for w in ("every", "compact", "shared"))
+    assert res["over_every"]["compact"] > 0 and res["over_every"]["shared"] > 0
+    assert all(t["packed"] < t["padded"] for t in res["tokens"])  # the prompts computed once
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"prompt": "a", "chosen": "b", "rejected": "c"}\n{not json\n')
     for data in (bad, tmp_path / "missing.jsonl"):  # refused with exit 2, the file named
-        assert benchmark_script("lm_head_scoring").main(["--model", str(model), "--data", str(data)]) == 2
+        assert benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data)]) == 2
         assert str(data) in capsys.readouterr().err

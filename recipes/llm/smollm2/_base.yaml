@@ -41,4 +41,5 @@ training:
   save_steps: 50
   save_total_limit: 1
   use_cpu: true
+  shared_prompt: true  # each pair's prompt computed once for both answers (llm/shared_prompt.py, docs/llm.md)
 seed: 0

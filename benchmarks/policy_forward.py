@@ -1,0 +1,154 @@
+"""The policy forward and backward of a training step, three ways side by side in one run:
+
+* ``every``: TRL's padded rows, its fused LM head scoring every position (TRL's choice off Triton devices);
+* ``compact``: TRL's padded rows, the head scoring only the completion positions
+  (``llm.trainer.compact_scoring``, what MPOTrainer does on CPU);
+* ``shared``: one row per pair, its prompt computed once for both answers, compact scoring
+  (``llm.shared_prompt``, MPOTrainer with ``shared_prompt=True``).
+
+    python benchmarks/policy_forward.py --data runs/bench_llm/ifeval_quick/data/base/train.jsonl
+    python benchmarks/policy_forward.py --ways compact shared --data rows.jsonl --model HuggingFaceTB/SmolLM2-135M-Instruct
+
+Each way is ``MPOTrainer.policy_forward`` (the trainer's own code) followed by the backward of the summed
+completion log-likelihoods, with LoRA r ``--lora-r`` on every linear layer, on the first ``--batches``
+batches of the data, in an order that rotates from batch to batch. Prints each batch's token counts
+(TRL's padded positions, the real ones, the packed rows' positions, the completion tokens), each way's
+time, loss and largest gradient difference from the first way (relative to the largest entry), and the
+median ratio of each way's time to the first's. Exit 1 if a loss differs from the first way's by more
+than 1e-5 of it or a gradient by more than 1e-4 of the largest entry (float32 rounding is well below
+both): not the same computation. Exit 2, naming the file or row, if the data or the model cannot be
+read (the data is checked row by row by ``llm.data`` first). Nothing is downloaded.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from unittest import mock
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("HF_HUB_DISABLE_TELEMETRY", "1")
+os.environ.setdefault("TQDM_DISABLE", "1")
+
+WAYS = ("every", "compact", "shared")
+LOSS_TOLERANCE, GRADIENT_TOLERANCE = 1e-5, 1e-4
+
+
+def main(argv=None) -> int:
+    from mpo.errors import MPOError
+
+    try:
+        return measure(argv)
+    except MPOError as e:  # a missing or malformed data file, a model that cannot be loaded
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+
+
+def measure(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default="smollm2-135m-instruct", help="a shipped name, a Hub id or a folder")
+    p.add_argument("--data", required=True, help="preference rows (JSON Lines of prompt/chosen/rejected)")
+    p.add_argument("--ways", nargs="+", choices=WAYS, default=list(WAYS), help="the first is the baseline")
+    p.add_argument("--batch", type=int, default=4, help="pairs per step")
+    p.add_argument("--max-length", type=int, default=256)
+    p.add_argument("--lora-r", type=int, default=16)
+    p.add_argument("--batches", type=int, default=4)
+    p.add_argument("--rounds", type=int, default=2, help="passes over the batches")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--json", help="also write the measurements to this file")
+    args = p.parse_args(argv)
+    ways = list(dict.fromkeys(args.ways))
+
+    import torch
+    from peft import LoraConfig
+    from trl import DPOConfig
+
+    import llm.trainer
+    import mpo
+    from llm.data import prepare_dataset
+    from llm.hf import load_causal_lm, load_tokenizer
+    from llm.recipe import DatasetSpec
+    from llm.shared_prompt import pack
+    from llm.trainer import MPOTrainer
+    from mpo.provenance import machine
+
+    torch.set_num_threads(args.threads)
+    data = prepare_dataset(DatasetSpec(name=args.data), seed=0, shuffle=False)  # checked row by row, before the model loads
+    fix = "pass a shipped name, a folder, or a Hub id with the Hub reachable"
+    tok = load_tokenizer(args.model, "--model", fix)
+    model = load_causal_lm(args.model, "--model", fix, dtype=torch.float32)
+    config = DPOConfig(output_dir=tempfile.mkdtemp(prefix="mpo-bench-"), per_device_train_batch_size=args.batch,
+                       max_length=args.max_length, report_to="none", save_strategy="no", use_cpu=True,
+                       disable_tqdm=True, seed=0)
+    lora = LoraConfig(r=args.lora_r, lora_alpha=2 * args.lora_r, target_modules="all-linear", lora_dropout=0.0)
+    trainer = MPOTrainer(model, args=config, train_dataset=data, processing_class=tok, peft_config=lora,
+                         objective=mpo.objective("sft"), shared_prompt="shared" in ways)
+    net = trainer.model
+    net.train()
+    params = [q for q in net.parameters() if q.requires_grad]
+    batches = [b for _, b in zip(range(args.batches), trainer.get_train_dataloader())]
+
+    def forward_backward(batch, way):
+        net.zero_grad(set_to_none=True)
+        trainer.shared_prompt = way == "shared"
+        every = mock.patch.object(llm.trainer, "compact_scoring", contextlib.nullcontext)
+        t0 = time.perf_counter()
+        with every if way == "every" else contextlib.nullcontext():
+            out = trainer.policy_forward(net, batch)
+        loss = -(out.log_probs * batch["completion_mask"][:, 1:]).sum()
+        loss.backward()
+        return time.perf_counter() - t0, loss.detach().clone(), [q.grad.detach().clone() for q in params]
+
+    times = {w: [] for w in ways}
+    loss_diff = {w: 0.0 for w in ways}
+    grad_diff = {w: 0.0 for w in ways}
+    tokens = []
+    for r in range(args.rounds):
+        for i, batch in enumerate(batches):
+            k = (i + r) % len(ways)
+            got = {}
+            for way in ways[k:] + ways[:k]:
+                dt, loss, grads = forward_backward(batch, way)
+                times[way].append(dt)
+                got[way] = (loss, grads)
+            l0, g0 = got[ways[0]]
+            for way in ways[1:]:
+                l1, g1 = got[way]
+                loss_diff[way] = max(loss_diff[way], float((l1 - l0).abs() / l0.abs().clamp(min=1e-30)))
+                grad_diff[way] = max(grad_diff[way], max(float((a - b).abs().max() / a.abs().max().clamp(min=1e-30))
+                                                         for a, b in zip(g0, g1)))
+            m = batch["completion_mask"]
+            packed = pack(batch["input_ids"], batch["attention_mask"], m)
+            count = {"padded": m.numel(), "real": int(batch["attention_mask"].sum()),
+                     "packed": None if packed is None else packed.input_ids.numel(), "completion": int(m.sum())}
+            tokens.append(count)
+            each = ", ".join(f"{w} {times[w][-1]:.2f} s (loss {got[w][0].item():.6f})" for w in ways)
+            print(f"round {r + 1} batch {i + 1}: {tuple(batch['input_ids'].shape)} positions: padded {count['padded']}, "
+                  f"real {count['real']}, packed {count['packed']}, completion {count['completion']}; {each}", flush=True)
+    ratios = {w: statistics.median(t / t0 for t0, t in zip(times[ways[0]], times[w])) for w in ways[1:]}
+    same = all(loss_diff[w] <= LOSS_TOLERANCE and grad_diff[w] <= GRADIENT_TOLERANCE for w in ways[1:])
+    res = {"model": args.model, "data": args.data, "batch_pairs": args.batch, "lora_r": args.lora_r,
+           "threads": torch.get_num_threads(), "machine": machine(), "ways": ways, "seconds": times,
+           "tokens": tokens, f"over_{ways[0]}": ratios, "largest_loss_difference": loss_diff,
+           "largest_gradient_difference": grad_diff, "same_computation": same,
+           "shared_batches": {"packed": trainer.shared_prompt_batches[0], "kept_in_trl_layout": trainer.shared_prompt_batches[1]}}
+    print()
+    for w in ways[1:]:
+        print(f"{w} / {ways[0]}: {ratios[w]:.3f} (median over {len(times[w])} batches); largest loss difference "
+              f"{loss_diff[w]:.1e} of the loss, gradient difference {grad_diff[w]:.1e} of the largest entry")
+    if args.json:
+        Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
+    return 0 if same else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
