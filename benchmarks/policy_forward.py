@@ -91,7 +91,7 @@ def measure(argv=None) -> int:
                        disable_tqdm=True, seed=0)
     lora = LoraConfig(r=args.lora_r, lora_alpha=2 * args.lora_r, target_modules="all-linear", lora_dropout=0.0)
     trainer = MPOTrainer(model, args=config, train_dataset=data, processing_class=tok, peft_config=lora,
-                         objective=mpo.objective("sft"), shared_prompt="shared" in ways)
+                         objective=mpo.objective("simpo"), shared_prompt="shared" in ways)  # both sides scored
     net = trainer.model
     net.train()
     params = [q for q in net.parameters() if q.requires_grad]

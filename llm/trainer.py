@@ -17,12 +17,15 @@ TRL 1.x has no loss hook, so ``compute_loss`` is overridden (FACTS.md, "TRL 1.x"
   (``compact_scoring``): the same losses, gradients within float32 rounding, 0.6-0.7x the step time on
   SmolLM2-135M;
 * with ``shared_prompt=True`` each pair is one row, its prompt computed once for both answers
-  (``llm.shared_prompt``): the same log-likelihoods on about 0.6-0.75 of the positions.
+  (``llm.shared_prompt``): the same log-likelihoods on about 0.6-0.75 of the positions;
+* an objective that never reads the rejected side (``chosen_only``: SFT, and so every ``kind: sft``
+  stage) forwards the chosen rows alone.
 
 Logged metrics: TRL's (rewards/chosen, rewards/rejected, rewards/accuracies, rewards/margins,
 logps/chosen, logps/rejected, logits/chosen, logits/rejected, entropy, mean_token_accuracy,
-num_tokens) plus ``objective/<term>`` for each part the objective returns (TA-MPO: alpha, sft, po)
-and ``objective/progress``. Rewards are TRL's implicit rewards: ``beta * (log pi - log pi_ref)``
+num_tokens; the rejected side's left out for a ``chosen_only`` objective, SFT, which never runs it)
+plus ``objective/<term>`` for each part the objective returns (TA-MPO: alpha, sft, po) and
+``objective/progress``. Rewards are TRL's implicit rewards: ``beta * (log pi - log pi_ref)``
 for objectives with a reference, ``beta * log pi`` without one (length-averaged where the objective
 length-normalises, as TRL's CPO/SimPO trainer logs), with the objective's ``beta`` (``args.beta``
 when it has none).
@@ -63,7 +66,7 @@ def compact_scoring():
     the compact path gives the same log-likelihoods (the gradients differ by float32 rounding, the
     projection's row blocks being other ones) and skips the prompt and padding positions: about half of
     them on the verifiable-instruction bench, 0.6-0.7x the time of a forward and backward
-    (``benchmarks/lm_head_scoring.py``). Inside this context CPU tensors take it too; other devices keep
+    (``benchmarks/policy_forward.py``). Inside this context CPU tensors take it too; other devices keep
     TRL's choice."""
     choose = getattr(_trl_utils, "_use_triton", None)
     if choose is None:  # a TRL without this switch: its own choice stands (tests check that it is there)
@@ -312,9 +315,13 @@ class MPOTrainer(DPOTrainer):
     def policy_forward(self, model, inputs):
         """The policy's per-token outputs (``log_probs``, ``entropy``, ``mean_logits``, ``is_top1``) in
         TRL's layout ``(2B, L - 1)``: TRL's padded rows, or with ``shared_prompt`` one packed row per pair
-        (``llm.shared_prompt``), unpacked; a batch that cannot be packed keeps TRL's layout."""
+        (``llm.shared_prompt``), unpacked; a batch that cannot be packed keeps TRL's layout. An objective
+        that never reads the rejected side (``chosen_only``: SFT) runs the chosen rows alone."""
+        plain = set(inputs) <= _PACKABLE_KEYS
+        if self.objective.chosen_only and plain:
+            return self._chosen_forward(model, inputs)
         packed = None
-        if self.shared_prompt and set(inputs) <= _PACKABLE_KEYS:
+        if self.shared_prompt and plain:
             packed = _shared.pack(inputs["input_ids"], inputs["attention_mask"], inputs["completion_mask"],
                                   getattr(self.processing_class, "pad_token_id", None) or 0)
             self.shared_prompt_batches[packed is None] += 1
@@ -332,6 +339,26 @@ class MPOTrainer(DPOTrainer):
             log_probs=_shared.unpack(packed, out.log_probs), entropy=_shared.unpack(packed, out.entropy),
             mean_logits=_shared.unpack(packed, out.mean_logits), is_top1=_shared.unpack(packed, out.is_top1))
 
+    def _chosen_forward(self, model, inputs):
+        """The chosen rows alone, trimmed to their longest; the rejected rows' outputs are zero. The loss
+        of a ``chosen_only`` objective is the same, at the cost of half the rows."""
+        rows, width = inputs["input_ids"].shape
+        half = rows // 2
+        used = min(max(int(inputs["attention_mask"][:half].sum(dim=1).max()), 2), width)  # right-padded: the rest is padding
+        ids, attention, completion = (inputs[k][:half, :used] for k in ("input_ids", "attention_mask", "completion_mask"))
+        with compact_scoring():
+            out = model(input_ids=ids, attention_mask=attention, labels=ids.masked_fill(completion == 0, -100),
+                        fused_lm_head=True, use_cache=False)
+
+        def in_trl_rows(x):
+            full = x.new_zeros((rows, width - 1) + tuple(x.shape[2:]))
+            full[:half, :used - 1] = x[:, -(used - 1):]  # prompt-learning PEFT prepends virtual tokens
+            return full
+
+        return _trl_utils.FusedCausalLMOutput(log_probs=in_trl_rows(out.log_probs), entropy=in_trl_rows(out.entropy),
+                                              mean_logits=in_trl_rows(out.mean_logits),
+                                              is_top1=in_trl_rows(out.is_top1))
+
     # ------------------------------------------------------------------------------------------------
     @torch.no_grad()
     def _log_metrics(self, mode, inputs, outputs, shift_mask, seq_len, chosen_logps, rejected_logps, ref_chosen,
@@ -340,6 +367,9 @@ class MPOTrainer(DPOTrainer):
         gather = self.accelerator.gather_for_metrics
         mask = shift_mask
         chosen_mask, rejected_mask = mask.chunk(2, dim=0)
+        both = not self.objective.chosen_only  # a chosen-only objective never scored the rejected side
+        if not both:
+            mask = torch.cat([chosen_mask, torch.zeros_like(rejected_mask)])
 
         entropy_sum = gather((outputs.entropy[:, -seq_len:] * mask).sum()).sum()
         total = gather(mask.sum()).sum()
@@ -349,7 +379,7 @@ class MPOTrainer(DPOTrainer):
         m["num_tokens"] = [self._total_train_tokens]
 
         chosen_logits, rejected_logits = outputs.mean_logits[:, -seq_len:].chunk(2, dim=0)
-        for name, lg, mk in (("chosen", chosen_logits, chosen_mask), ("rejected", rejected_logits, rejected_mask)):
+        for name, lg, mk in (("chosen", chosen_logits, chosen_mask), ("rejected", rejected_logits, rejected_mask))[:1 + both]:
             s, n = gather(lg[mk.bool()].sum()).sum().item(), gather(mk.sum()).sum().item()
             m[f"logits/{name}"].append(s / n if n > 0 else 0.0)
         chosen_top1, _ = outputs.is_top1[:, -seq_len:].chunk(2, dim=0)
@@ -365,11 +395,12 @@ class MPOTrainer(DPOTrainer):
             rc, rr = rc / len_chosen.clamp(min=1), rr / len_rejected.clamp(min=1)
         chosen_rewards, rejected_rewards = self.reward_beta * rc, self.reward_beta * rr
         m["rewards/chosen"].append(gather(chosen_rewards).mean().item())
-        m["rewards/rejected"].append(gather(rejected_rewards).mean().item())
-        m["rewards/accuracies"].append(gather((chosen_rewards > rejected_rewards).float()).mean().item())
-        m["rewards/margins"].append(gather(chosen_rewards - rejected_rewards).mean().item())
         m["logps/chosen"].append(gather(chosen_logps.detach()).mean().item())
-        m["logps/rejected"].append(gather(rejected_logps.detach()).mean().item())
+        if both:
+            m["rewards/rejected"].append(gather(rejected_rewards).mean().item())
+            m["rewards/accuracies"].append(gather((chosen_rewards > rejected_rewards).float()).mean().item())
+            m["rewards/margins"].append(gather(chosen_rewards - rejected_rewards).mean().item())
+            m["logps/rejected"].append(gather(rejected_logps.detach()).mean().item())
 
         for key, value in terms.items():
             if key != "loss" and isinstance(value, torch.Tensor):

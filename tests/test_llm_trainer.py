@@ -15,7 +15,8 @@
 plus: a reference-free objective runs no reference forward pass and loads no reference model; TA-MPO
 gets progress = global_step / max_steps and logs alpha, sft and po; conversational data goes through the
 chat template; gradient checkpointing leaves loss and gradients unchanged; on CPU the fused head scores
-only the completion positions (``compact_scoring``) and gives what TRL's every-position scoring gives.
+only the completion positions (``compact_scoring``) and gives what TRL's every-position scoring gives;
+a chosen-only objective (SFT) runs the chosen rows alone, with the whole batch's loss and gradients.
 """
 
 from __future__ import annotations
@@ -437,6 +438,41 @@ def test_compact_scoring_projects_only_the_completion_and_changes_nothing(base, 
     with mock.patch.object(trl_utils._ChunkedLogProbFunction, "apply", counting_apply):
         t.compute_loss(t.model, batch)
     assert scored_rows == [labelled, labelled]
+
+
+def test_a_chosen_only_objective_forwards_the_chosen_rows_alone(base, tok, rows):
+    """SFT never reads the rejected side: its rows are not run, and the loss and every gradient are those
+    of the whole batch's forward; the rejected side's metrics are left out rather than logged as zero."""
+    obj = mpo.objective("sft", length_normalize=True)
+    assert obj.chosen_only and not mpo.objective("cpo").chosen_only
+    t = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok, peft_config=lora(),
+                   objective=obj)
+    perturb_lora(t.model)
+    batch = first_batch(t)
+    seen = []
+    hook = t.model.get_base_model().model.embed_tokens.register_forward_hook(lambda m, i, o: seen.append(i[0].shape[0]))
+
+    def whole_batch_loss(model, inputs):
+        kwargs = {k: v for k, v in inputs.items() if k != "completion_mask"}
+        labels = inputs["input_ids"].masked_fill(inputs["completion_mask"] == 0, -100)
+        with compact_scoring():
+            out = model(**kwargs, labels=labels, fused_lm_head=True, use_cache=False)
+        scored = inputs["completion_mask"][:, 1:]
+        chosen, _ = (out.log_probs * scored).sum(dim=1).chunk(2)
+        n_chosen, _ = scored.sum(dim=1).chunk(2)
+        return -(chosen / n_chosen).mean()
+
+    try:
+        got = loss_and_grads(t, batch)
+        want = loss_and_grads(t, batch, loss_fn=whole_batch_loss)
+    finally:
+        hook.remove()
+    rows_in_batch = batch["input_ids"].shape[0]
+    assert seen == [rows_in_batch // 2, rows_in_batch]  # the trainer ran the chosen half only
+    assert_same(*got, *want)
+    logged = {k for k, v in t._metrics["train"].items() if v}
+    assert {"logps/chosen", "rewards/chosen", "logits/chosen", "entropy"} <= logged
+    assert not logged & {"logps/rejected", "rewards/rejected", "rewards/margins", "rewards/accuracies", "logits/rejected"}
 
 
 def test_policy_forward_benchmark_compares_the_three_ways(tmp_path, capsys):
