@@ -10,7 +10,7 @@ real one, a shipped name, a Hub id or a folder), the same LoRA settings and the 
 
     trl-dpo     trl.DPOTrainer, loss_type="sigmoid", its steps inside ``llm.trainer.compact_scoring`` as
                 MPOTrainer's are (so the ratio is the trainer's own cost; ``--trl-as-shipped``: TRL's
-                every-position LM-head scoring on CPU, whose cost benchmarks/lm_head_scoring.py measures)
+                every-position LM-head scoring on CPU, whose cost benchmarks/policy_forward.py measures)
     mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
     mpo-<free>  llm.MPOTrainer with a reference-free objective    (goal: <= 0.75 x dpo: no reference pass)
 
