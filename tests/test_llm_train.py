@@ -239,9 +239,10 @@ def test_data_mixing_and_columns(work, tmp_path):
 
 
 @pytest.mark.slow
-def test_two_processes_ddp_on_cpu(work, tmp_path):
+@pytest.mark.parametrize("shared_prompt", [False, True])
+def test_two_processes_ddp_on_cpu(work, tmp_path, shared_prompt):
     """torchrun with 2 CPU processes (DDP over gloo): each sees half of every batch, one run folder is
-    written once, by the main process."""
+    written once, by the main process; also with each process packing its pairs (shared_prompt)."""
     import os
     import subprocess
     import sys
@@ -250,7 +251,7 @@ def test_two_processes_ddp_on_cpu(work, tmp_path):
     recipe = H.tiny_recipe(work["model"], work["plain"], out, {"name": "dpo", "params": {"beta": 0.5}},
                            [{"name": "sft", "kind": "sft", "epochs": 1, "learning_rate": 3e-3},
                             {"name": "po", "kind": "po", "epochs": 1, "learning_rate": 3e-3}],
-                           training={"per_device_train_batch_size": 4})
+                           training={"per_device_train_batch_size": 4, "shared_prompt": shared_prompt})
     path = H.write_recipe(tmp_path / "ddp.yaml", recipe)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(H.ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     res = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m", "mpo.cli",
