@@ -13,6 +13,7 @@ real one, a shipped name, a Hub id or a folder), the same LoRA settings and the 
                 every-position LM-head scoring on CPU, whose cost benchmarks/policy_forward.py measures)
     mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
     mpo-<free>  llm.MPOTrainer with a reference-free objective    (goal: <= 0.75 x dpo: no reference pass)
+    mpo-dpo-shared  with ``--shared-prompt``: MPOTrainer(dpo, shared_prompt=True), each pair one row
 
 A step is what ``Trainer.train`` runs per optimizer step: ``training_step`` (forward passes, loss, backward,
 metrics) and the optimizer and scheduler steps. Steps of the three trainers alternate one by one, in an
@@ -61,6 +62,8 @@ def main(argv=None) -> int:
     p.add_argument("--max-length", type=int, default=None)
     p.add_argument("--trl-as-shipped", action="store_true",
                    help="time DPOTrainer without compact_scoring (on CPU it then scores every position)")
+    p.add_argument("--shared-prompt", action="store_true",
+                   help="also time MPOTrainer(dpo) with shared_prompt=True (each pair's prompt computed once)")
     p.add_argument("--json", help="also write the measurements to this file")
     args = p.parse_args(argv)
 
@@ -112,6 +115,10 @@ def main(argv=None) -> int:
         f"mpo-{args.free}": MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data, processing_class=tok,
                                        peft_config=lora(), objective=mpo.objective(args.free)),
     }
+    if args.shared_prompt:
+        trainers["mpo-dpo-shared"] = MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data,
+                                                processing_class=tok, peft_config=lora(),
+                                                objective=mpo.objective("dpo", beta=0.1), shared_prompt=True)
     names = list(trainers)
     free = names[2]
 
@@ -170,6 +177,8 @@ def main(argv=None) -> int:
         "mpo_dpo_over_trl_dpo": ratio("mpo-dpo", "trl-dpo"),
         f"{free}_over_mpo_dpo": ratio(free, "mpo-dpo"),
         f"{free}_over_trl_dpo": ratio(free, "trl-dpo"),
+        **({"mpo_dpo_shared_over_trl_dpo": ratio("mpo-dpo-shared", "trl-dpo"),
+            "mpo_dpo_shared_over_mpo_dpo": ratio("mpo-dpo-shared", "mpo-dpo")} if args.shared_prompt else {}),
         "reference_forward_passes": {n: getattr(t, "reference_forward_passes", None) for n, t in trainers.items()},
         "rounds": args.rounds, "steps_per_round": args.steps,
     }
@@ -177,10 +186,13 @@ def main(argv=None) -> int:
     print(f"\n{res['device']}, {what}, {args.batch} pairs per step, LoRA r {args.lora_r}; {args.rounds} rounds x "
           f"{args.steps} steps")
     for n, v in res["median_step_ms"].items():
-        print(f"  {n:<12} {v:8.1f} ms/step")
+        print(f"  {n:<15} {v:8.1f} ms/step")
     print(f"MPOTrainer(dpo) / DPOTrainer:          {res['mpo_dpo_over_trl_dpo']:.3f}   (goal <= 1.03)")
     print(f"MPOTrainer({args.free}) / MPOTrainer(dpo):  {res[f'{free}_over_mpo_dpo']:.3f}   (goal <= 0.75)")
     print(f"MPOTrainer({args.free}) / DPOTrainer:       {res[f'{free}_over_trl_dpo']:.3f}")
+    if args.shared_prompt:
+        print(f"MPOTrainer(dpo, shared_prompt) / DPOTrainer:      {res['mpo_dpo_shared_over_trl_dpo']:.3f}")
+        print(f"MPOTrainer(dpo, shared_prompt) / MPOTrainer(dpo): {res['mpo_dpo_shared_over_mpo_dpo']:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     return 0
