@@ -89,6 +89,12 @@ def as_objective(objective: Any) -> mpo.Objective:
     raise ConfigError(f"objective: expected an mpo.Objective, a name, a dict or an objective file, got {objective!r}")
 
 
+def _per_token(out, place):
+    """The fused head's per-token outputs that MPOTrainer reads, each put in place by ``place``."""
+    return _trl_utils.FusedCausalLMOutput(**{k: place(getattr(out, k)) for k in ("log_probs", "entropy", "mean_logits",
+                                                                                  "is_top1")})
+
+
 class MPOTrainer(DPOTrainer):
     """Preference optimisation with any ``mpo`` objective (Mirror Preference Optimization).
 
@@ -320,24 +326,29 @@ class MPOTrainer(DPOTrainer):
         plain = set(inputs) <= _PACKABLE_KEYS
         if self.objective.chosen_only and plain:
             return self._chosen_forward(model, inputs)
-        packed = None
-        if self.shared_prompt and plain:
-            packed = _shared.pack(inputs["input_ids"], inputs["attention_mask"], inputs["completion_mask"],
-                                  getattr(self.processing_class, "pad_token_id", None) or 0)
-            self.shared_prompt_batches[packed is None] += 1
-            if packed is None and self.shared_prompt_batches[1] == 1:
-                log.warning("shared_prompt: a batch whose chosen and rejected rows do not share a right-padded "
-                            "prompt is trained in TRL's layout (counted in trainer.shared_prompt_batches)")
+        packed = self._pack(inputs) if self.shared_prompt and plain else None
+        if packed is None:
+            return self._padded_forward(model, inputs)
         with compact_scoring():
-            if packed is None:
-                labels = inputs["input_ids"].masked_fill(inputs["completion_mask"] == 0, -100)
-                return model(**self._model_kwargs(inputs), labels=labels, fused_lm_head=True)
             out = model(input_ids=packed.input_ids, position_ids=packed.position_ids,
                         attention_mask=packed.attention_mask, shift_labels=packed.shift_labels,
                         fused_lm_head=True, use_cache=False)
-        return _trl_utils.FusedCausalLMOutput(
-            log_probs=_shared.unpack(packed, out.log_probs), entropy=_shared.unpack(packed, out.entropy),
-            mean_logits=_shared.unpack(packed, out.mean_logits), is_top1=_shared.unpack(packed, out.is_top1))
+        return _per_token(out, lambda x: _shared.unpack(packed, x))
+
+    def _padded_forward(self, model, inputs):
+        """TRL's padded rows through the fused head (compact scoring)."""
+        labels = inputs["input_ids"].masked_fill(inputs["completion_mask"] == 0, -100)
+        with compact_scoring():
+            return model(**self._model_kwargs(inputs), labels=labels, fused_lm_head=True)
+
+    def _pack(self, inputs):
+        packed = _shared.pack(inputs["input_ids"], inputs["attention_mask"], inputs["completion_mask"],
+                              getattr(self.processing_class, "pad_token_id", None) or 0)
+        self.shared_prompt_batches[packed is None] += 1
+        if packed is None and self.shared_prompt_batches[1] == 1:
+            log.warning("shared_prompt: a batch whose chosen and rejected rows do not share a right-padded "
+                        "prompt is trained in TRL's layout (counted in trainer.shared_prompt_batches)")
+        return packed
 
     def _chosen_forward(self, model, inputs):
         """The chosen rows alone, trimmed to their longest; the rejected rows' outputs are zero. The loss
@@ -345,19 +356,15 @@ class MPOTrainer(DPOTrainer):
         rows, width = inputs["input_ids"].shape
         half = rows // 2
         used = min(max(int(inputs["attention_mask"][:half].sum(dim=1).max()), 2), width)  # right-padded: the rest is padding
-        ids, attention, completion = (inputs[k][:half, :used] for k in ("input_ids", "attention_mask", "completion_mask"))
-        with compact_scoring():
-            out = model(input_ids=ids, attention_mask=attention, labels=ids.masked_fill(completion == 0, -100),
-                        fused_lm_head=True, use_cache=False)
+        chosen = {k: inputs[k][:half, :used] for k in ("input_ids", "attention_mask", "completion_mask")}
+        out = self._padded_forward(model, chosen)
 
         def in_trl_rows(x):
             full = x.new_zeros((rows, width - 1) + tuple(x.shape[2:]))
             full[:half, :used - 1] = x[:, -(used - 1):]  # prompt-learning PEFT prepends virtual tokens
             return full
 
-        return _trl_utils.FusedCausalLMOutput(log_probs=in_trl_rows(out.log_probs), entropy=in_trl_rows(out.entropy),
-                                              mean_logits=in_trl_rows(out.mean_logits),
-                                              is_top1=in_trl_rows(out.is_top1))
+        return _per_token(out, in_trl_rows)
 
     # ------------------------------------------------------------------------------------------------
     @torch.no_grad()
