@@ -59,6 +59,7 @@ from mpo.recipe import load, start_run
 from mpo.run_folder import RunFolder, write_json_atomic, write_text_atomic
 
 from .discover_recipe import DiscoverRecipe, comparison_recipe, discovered_label, resolved
+from .recipe import dataset_seed
 
 FITNESS = "fitness: mean return of the member's agent"
 
@@ -72,8 +73,6 @@ def load_recipe(path, overrides=()) -> DiscoverRecipe:
 def answer_metadata(r: DiscoverRecipe, folder: RunFolder, generations: list[dict], search_s: float) -> dict:
     """Where an answer came from, carried inside its objective file, so that a copy of the file (as in
     recipes/discover/found/) stays traceable to its search when the run folder is gone."""
-    from .runner import dataset_seed
-
     run = json.loads(folder.file("run.json").read_text())
     machine = run.get("machine", {})
     return {"found_by": "mpo discover", "recipe": r.name, "setting": r.setting.name, "seed": r.seed,

@@ -25,7 +25,7 @@ from mpo.es import StrategySpec
 from mpo.recipe import ObjectiveSpec, build, fail
 
 from .recipe import (AgentsSpec, EpisodesSpec, InnerRunSpec, RowSpec, RowStageSpec, SettingSpec, TrajectoryDataSpec,
-                     find_path, plan_stages)
+                     dataset_seed, find_path, plan_stages)
 from .recipe import recipe_from_dict as bench_recipe_from_dict
 
 
@@ -227,7 +227,7 @@ def comparison_recipe(r: DiscoverRecipe, objective_file: str, output_dir: str, t
     return {
         "kind": "mujoco", "name": f"{r.name}-comparison", "description": f"{r.name}: fresh-seed comparison",
         "task": r.task, "task_params": dict(r.task_params), "agents": core.to_dict(r.agents),
-        "dataset": {**core.to_dict(r.dataset), "seed": r.dataset.seed if r.dataset.seed is not None else r.seed},
+        "dataset": {**core.to_dict(r.dataset), "seed": dataset_seed(r)},
         "settings": [core.to_dict(s) for s in settings],
         "objectives": baselines + [row],
         "training": {**core.to_dict(r.training), "agents": c.agents},

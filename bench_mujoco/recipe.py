@@ -186,6 +186,12 @@ class BenchRecipe:
 # ---------------------------------------------------------------------------------------------------
 
 
+def dataset_seed(r) -> int:
+    """The seed the datasets are drawn from: ``dataset.seed``, or the recipe's seed (a bench or a
+    discovery recipe)."""
+    return r.seed if r.dataset.seed is None else r.dataset.seed
+
+
 def find_path(p: str, source: str) -> Path | None:
     """A path relative to the current folder, the recipe's folder or the shipped experts (``ant_original``)."""
     return core.find_path(p, source, also=(EXPERTS_DIR,))

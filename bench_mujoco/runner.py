@@ -40,7 +40,7 @@ from mpo.recipe import load, start_run
 from mpo.run_folder import atomic_path, is_done, mark_done, mark_failed, read_failed, write_json_atomic
 from mpo.statistics import mean_se
 
-from .recipe import BenchRecipe, objective_folder, resolved
+from .recipe import BenchRecipe, dataset_seed, objective_folder, resolved
 
 log = logging.getLogger("bench_mujoco.runner")
 
@@ -60,11 +60,6 @@ def build_datasets(r: BenchRecipe, task) -> dict:
                                 r.dataset.trajectory_length, dataset_seed(r), [s for s in settings if s.pool == pool],
                                 r.dataset.judge_temperature, nthread=r.nthread)
             for pool in dict.fromkeys(s.pool for s in settings)}
-
-
-def dataset_seed(r) -> int:
-    """The seed the datasets are drawn from: ``dataset.seed``, or the recipe's seed."""
-    return r.seed if r.dataset.seed is None else r.dataset.seed
 
 
 def _agent_scores(returns: np.ndarray) -> dict:
