@@ -115,6 +115,11 @@ class DataSpec:
             raise ConfigError("train: expected at least one dataset")
 
 
+# Attentions that take an arbitrary 4-D mask, which ``training.shared_prompt`` builds (llm.shared_prompt);
+# Flash Attention takes none.
+ATTENTION_WITH_MASKS = ("sdpa", "eager")
+
+
 @dataclass
 class TrainingSpec:
     per_device_train_batch_size: int = 2
@@ -237,7 +242,7 @@ def _stage_training(r: LLMRecipe, i: int, source: str) -> TrainingSpec:
     merged = {**to_dict(r.training), **r.stages[i].training}
     t = build(TrainingSpec, merged, source, f"stages.{i}.training")
     attention = r.model.attn_implementation
-    if t.shared_prompt and attention not in (None, "sdpa", "eager"):  # None: transformers' default, sdpa
+    if t.shared_prompt and attention not in (None, *ATTENTION_WITH_MASKS):  # None: transformers' default, sdpa
         raise fail(source, "training.shared_prompt",
                    f"needs an attention that takes a 4-D mask (sdpa or eager), but model.attn_implementation is "
                    f"{attention!r}: set shared_prompt: false or attn_implementation: sdpa")

@@ -27,7 +27,7 @@ from typing import NamedTuple
 
 import torch
 
-ATTENTION_WITH_MASKS = ("sdpa", "eager")
+from llm.recipe import ATTENTION_WITH_MASKS  # noqa: F401  (re-exported: what the trainer checks the model against)
 
 
 class Packed(NamedTuple):

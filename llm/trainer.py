@@ -118,6 +118,7 @@ class MPOTrainer(DPOTrainer):
         self.shared_prompt_batches = [0, 0]  # packed, kept in TRL's layout (a pair without a shared prompt)
         if self.shared_prompt and not isinstance(model, str):  # before TRL's init, which may precompute
             self._check_shared_prompt(model)
+        loaded_by_trl = isinstance(model, str)
         if args is not None:
             bad = []
             if list(args.loss_type) != ["sigmoid"] or args.loss_weights not in (None, [1.0]):
@@ -159,7 +160,7 @@ class MPOTrainer(DPOTrainer):
         if is_peft_model(self.model) and "ref" in self.model.peft_config and not self.objective.needs_reference:
             # TRL copied the starting adapter as the reference; a reference-free objective never reads it.
             self.model.delete_adapter("ref")
-        if self.shared_prompt:
+        if self.shared_prompt and loaded_by_trl:  # a model given by name is only loaded now
             self._check_shared_prompt(self.model)
         self.reference_forward_passes = 0  # counted, so tests and benchmarks can see what ran
         self._step_loss = 0.0  # this optimizer step's loss, summed over its micro-batches
