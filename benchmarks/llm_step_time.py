@@ -4,7 +4,7 @@
     python benchmarks/llm_step_time.py --model smollm2-135m-instruct --data runs/bench_llm/ifeval_quick/data/base/train.jsonl \
         --batch 4 --lora-r 16 --max-length 256 --steps 4 --rounds 3 --threads 2
 
-Three trainers on the same model (default: a tiny Llama with random weights, built here; ``--model``: a
+Three or more trainers on the same model (default: a tiny Llama with random weights, built here; ``--model``: a
 real one, a shipped name, a Hub id or a folder), the same LoRA settings and the same preference data
 (default: tests/tiny_lm.py's synthetic rows; ``--data``: a JSON Lines file of prompt/chosen/rejected):
 
@@ -14,9 +14,14 @@ real one, a shipped name, a Hub id or a folder), the same LoRA settings and the 
     mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
     mpo-<free>  llm.MPOTrainer with a reference-free objective    (goal: <= 0.75 x dpo: no reference pass)
     mpo-dpo-shared  with ``--shared-prompt``: MPOTrainer(dpo, shared_prompt=True), each pair one row
+    mpo-dpo@P   with ``--other-precision P``: MPOTrainer(dpo) at precision P (the others at ``--precision``)
+
+``--precision bf16`` runs every step under bf16 autocast, as ``training.precision: bf16`` does (fp32
+weights and optimizer, bf16 matrix products); on a CPU it is fast only with bf16 instructions
+(AVX512-BF16, AMX), which the printed machine line says.
 
 A step is what ``Trainer.train`` runs per optimizer step: ``training_step`` (forward passes, loss, backward,
-metrics) and the optimizer and scheduler steps. Steps of the three trainers alternate one by one, in an
+metrics) and the optimizer and scheduler steps. Steps of the trainers alternate one by one, in an
 order that rotates every step, so load from other processes on a shared machine falls on all three alike;
 3 warm-up steps each are not timed. The printed ratios are medians over rounds of the per-round ratios of
 median step times. Nothing is downloaded.
@@ -64,6 +69,9 @@ def main(argv=None) -> int:
                    help="time DPOTrainer without compact_scoring (on CPU it then scores every position)")
     p.add_argument("--shared-prompt", action="store_true",
                    help="also time MPOTrainer(dpo) with shared_prompt=True (each pair's prompt computed once)")
+    p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="every trainer's (autocast)")
+    p.add_argument("--other-precision", choices=("fp32", "bf16"),
+                   help="add MPOTrainer(dpo) at this precision, beside the others")
     p.add_argument("--json", help="also write the measurements to this file")
     args = p.parse_args(argv)
 
@@ -76,6 +84,7 @@ def main(argv=None) -> int:
     import tiny_lm
     from llm import MPOTrainer
     from llm.trainer import compact_scoring
+    from mpo.provenance import machine
 
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -98,9 +107,9 @@ def main(argv=None) -> int:
     out = tempfile.mkdtemp(prefix="mpo-bench-")
     total = warmup + args.steps * args.rounds
 
-    def config():
+    def config(precision=args.precision):
         return DPOConfig(output_dir=out, per_device_train_batch_size=args.batch, max_steps=total,
-                         learning_rate=1e-4, bf16=False, activation_checkpointing=False, report_to="none",
+                         learning_rate=1e-4, bf16=precision == "bf16", activation_checkpointing=False, report_to="none",
                          save_strategy="no", use_cpu=not torch.cuda.is_available(), disable_tqdm=True, beta=0.1,
                          **({"max_length": args.max_length} if args.max_length else {}))
 
@@ -119,11 +128,17 @@ def main(argv=None) -> int:
         trainers["mpo-dpo-shared"] = MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data,
                                                 processing_class=tok, peft_config=lora(),
                                                 objective=mpo.objective("dpo", beta=0.1), shared_prompt=True)
+    other = f"mpo-dpo@{args.other_precision}" if args.other_precision else None
+    if other:
+        trainers[other] = MPOTrainer(copy.deepcopy(base), args=config(args.other_precision), train_dataset=data,
+                                     processing_class=tok, peft_config=lora(), objective=mpo.objective("dpo", beta=0.1))
     names = list(trainers)
     free = names[2]
+    device = "cuda" if torch.cuda.is_available() else "cpu"
+    precision = {n: args.other_precision if n == other else args.precision for n in names}
 
     # One training step as Trainer.train runs it: training_step (forward, loss, backward, metrics), then
-    # the optimizer and scheduler steps. Steps of the three trainers alternate, in an order that rotates.
+    # the optimizer and scheduler steps. Steps of the trainers alternate, in an order that rotates.
     batches, sync = {}, torch.cuda.synchronize if torch.cuda.is_available() else (lambda: None)
     for n, t in trainers.items():
         t.create_optimizer_and_scheduler(num_training_steps=total)
@@ -136,9 +151,11 @@ def main(argv=None) -> int:
         t = trainers[n]
         inputs = batches[n][i % len(batches[n])]
         scoring = compact_scoring() if n == "trl-dpo" and not args.trl_as_shipped else contextlib.nullcontext()
+        # Trainer.train's accelerator wraps the forward in this autocast; training_step alone does not
+        autocast = torch.autocast(device, dtype=torch.bfloat16, enabled=precision[n] == "bf16")
         sync()
         t0 = time.perf_counter()
-        with scoring:
+        with scoring, autocast:
             t.training_step(t.model, inputs)
         t.optimizer.step()
         t.lr_scheduler.step()
@@ -170,6 +187,7 @@ def main(argv=None) -> int:
 
     res = {
         "device": "cuda" if torch.cuda.is_available() else f"cpu ({torch.get_num_threads()} threads)",
+        "machine": machine(), "precision": precision,
         "model": ({"name": args.model} if args.model else {"hidden": args.hidden, "layers": args.layers})
         | {"batch_pairs": args.batch, "lora_r": args.lora_r, "data": args.data or "tiny_lm.preference_rows"},
         "trl_dpo_scoring": "every position (as shipped)" if args.trl_as_shipped else "compact_scoring",
@@ -179,12 +197,15 @@ def main(argv=None) -> int:
         f"{free}_over_trl_dpo": ratio(free, "trl-dpo"),
         **({"mpo_dpo_shared_over_trl_dpo": ratio("mpo-dpo-shared", "trl-dpo"),
             "mpo_dpo_shared_over_mpo_dpo": ratio("mpo-dpo-shared", "mpo-dpo")} if args.shared_prompt else {}),
+        **({"mpo_dpo_other_precision_over_mpo_dpo": ratio(other, "mpo-dpo")} if other else {}),
         "reference_forward_passes": {n: getattr(t, "reference_forward_passes", None) for n, t in trainers.items()},
         "rounds": args.rounds, "steps_per_round": args.steps,
     }
     what = args.model or f"tiny Llama hidden {args.hidden} x {args.layers} layers"
     print(f"\n{res['device']}, {what}, {args.batch} pairs per step, LoRA r {args.lora_r}; {args.rounds} rounds x "
-          f"{args.steps} steps")
+          f"{args.steps} steps; {args.precision}")
+    m = res["machine"]
+    print(f"{m['cpu_model']} {m['cpu_family_model']}, {m['cpus']} CPUs, flags {' '.join(m['cpu_flags'])}")
     for n, v in res["median_step_ms"].items():
         print(f"  {n:<15} {v:8.1f} ms/step")
     print(f"MPOTrainer(dpo) / DPOTrainer:          {res['mpo_dpo_over_trl_dpo']:.3f}   (goal <= 1.03)")
@@ -193,6 +214,9 @@ def main(argv=None) -> int:
     if args.shared_prompt:
         print(f"MPOTrainer(dpo, shared_prompt) / DPOTrainer:      {res['mpo_dpo_shared_over_trl_dpo']:.3f}")
         print(f"MPOTrainer(dpo, shared_prompt) / MPOTrainer(dpo): {res['mpo_dpo_shared_over_mpo_dpo']:.3f}")
+    if other:
+        print(f"MPOTrainer(dpo) at {args.other_precision} / at {args.precision}: "
+              f"{res['mpo_dpo_other_precision_over_mpo_dpo']:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     return 0

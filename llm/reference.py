@@ -10,7 +10,7 @@ would compute the same numbers once per cell. ``precompute`` computes them once 
 exactly as a training run of ``recipe`` does it) and writes them as the columns ``ref_chosen_logps``
 and ``ref_rejected_logps``; ``llm.data`` keeps those columns and ``MPOTrainer`` then runs no reference
 forward. ``signature(recipe)`` says which runs may share them: the same start model, tokenizer, chat
-template, truncation and layout (``training.shared_prompt``).
+template, truncation, layout (``training.shared_prompt``) and precision (bf16 autocast rounds the logits).
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ def signature(r) -> str:
     doc = {"model": {k: v for k, v in to_dict(r.model).items() if k not in ("is_sft_checkpoint",)},
            "tokenizer": to_dict(r.tokenizer), "max_length": t.max_length,
            "truncation_mode": t.extra.get("truncation_mode", "keep_start"),
-           "shared_prompt": t.shared_prompt}  # the layout: the last float32 digits of the log-likelihoods
+           "shared_prompt": t.shared_prompt,  # the layout: the last float32 digits of the log-likelihoods
+           "precision": t.precision}  # bf16 autocast rounds the logits: other log-likelihoods than fp32
     return json.dumps(doc, sort_keys=True)
 
 

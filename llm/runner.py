@@ -211,6 +211,7 @@ def prepare(r: LLMRecipe, folder: RunFolder) -> LLMRun:
     # first one stays alive while the model loads, which lets DeepSpeed ZeRO-3 partition it as it loads.
     configs = [dpo_config(r, i, stage_dirs[i], bool(r.data.eval)) for i in range(len(r.stages))]
     state = PartialState()
+    warn_if_bf16_is_emulated(r, configs)
 
     set_seed(r.seed)
     tokenizer = load_tokenizer(r.tokenizer, r.model)
@@ -238,6 +239,18 @@ def prepare(r: LLMRecipe, folder: RunFolder) -> LLMRun:
         tokenizer.save_pretrained(str(tmp))
         replace_dir(tmp, tok_dir)
     return LLMRun(r, run_dir, stage_dirs, objectives, configs, state, tokenizer, train_ds, eval_ds, info)
+
+
+def warn_if_bf16_is_emulated(r: LLMRecipe, configs) -> None:
+    """bf16 autocast on a CPU without bf16 instructions (AVX512-BF16, AMX) is emulated: say so, since
+    fp32 may then be the faster choice (on a CPU that has them, bf16 trained SmolLM2 about 2x faster)."""
+    from mpo.provenance import cpu_flags
+
+    on_cpu = [i for i, c in enumerate(configs) if c.bf16 and c.device.type == "cpu"]
+    if on_cpu and not cpu_flags() & {"avx512_bf16", "amx_bf16"}:
+        log.warning("%s: training.precision bf16 on a CPU without bf16 instructions (avx512_bf16, amx_bf16): "
+                    "it is emulated and may be slower than fp32; training.precision=fp32 to compare",
+                    ", ".join(r.stage_dir_name(i) for i in on_cpu))
 
 
 def start_model(r: LLMRecipe):

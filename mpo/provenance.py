@@ -38,6 +38,10 @@ def git_commit() -> str | None:
         return None
 
 
+# The CPU features numerics and speed depend on: the vector widths, and the bf16 instructions without
+# which bf16 autocast on a CPU is emulated (docs/bench_llm.md, "Precision").
+CPU_FLAGS = ("avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16")
+
 # What decides whether another machine reproduces a run bit for bit (docs/bench.md, "Reproducibility").
 NUMERIC_ENV = ("XLA_FLAGS", "PJRT_NPROC", "OPENBLAS_CORETYPE", "OPENBLAS_L2_SIZE", "NPY_DISABLE_CPU_FEATURES")
 
@@ -48,12 +52,17 @@ def machine() -> dict:
     and caches are there because two hosts with the same features can still train different bits
     (docs/bench.md, "Reproducibility"): a table's machine should be traceable to the chip."""
     info = _cpuinfo()
-    have = set(info.get("flags", "").split())
+    have = cpu_flags(info)
     return {"platform": platform.platform(), "processor": platform.machine(),
             "cpus": os.cpu_count(), "libc": "-".join(platform.libc_ver()) or None,
             "cpu_model": info.get("model name"), "cpu_family_model": _family_model(info),
-            "cpu_caches": _caches(), "cpu_flags": [x for x in ("avx2", "fma", "avx512f") if x in have],
+            "cpu_caches": _caches(), "cpu_flags": [x for x in CPU_FLAGS if x in have],
             "env": {k: os.environ[k] for k in NUMERIC_ENV if k in os.environ}}
+
+
+def cpu_flags(info: dict[str, str] | None = None) -> set[str]:
+    """The feature flags of this machine's first CPU, as /proc/cpuinfo lists them (empty where it has none)."""
+    return set((info if info is not None else _cpuinfo()).get("flags", "").split())
 
 
 def _cpuinfo() -> dict[str, str]:

@@ -54,3 +54,17 @@ def test_reference_columns_must_come_in_pairs_and_be_finite(tmp_path):
         with pytest.raises(InputError, match=message):
             train(_recipe(tmp_path, path, f"run-{name}"))
         assert not (tmp_path / f"run-{name}" / "DONE").exists()
+
+
+def test_the_signature_tells_apart_what_changes_the_log_likelihoods(tmp_path):
+    """Runs share reference log-likelihoods only where they would compute the same ones: the layout and
+    the precision change their last digits, the objective and the learning rate do not."""
+    from llm.recipe import load_recipe
+    from llm.reference import signature
+
+    recipe = _recipe(tmp_path, H.write_rows(tmp_path / "pairs.jsonl", n=4), "sig")
+    base = signature(load_recipe(recipe))
+    assert signature(load_recipe(recipe, ["objective.name=ipo", "objective.params={}",
+                                          "stages.0.learning_rate=0.1"])) == base
+    for change in ("training.precision=bf16", "training.shared_prompt=true", "training.max_length=7"):
+        assert signature(load_recipe(recipe, [change])) != base, change

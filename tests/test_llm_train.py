@@ -309,3 +309,24 @@ def test_four_bit_loading_needs_bitsandbytes(monkeypatch):
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "bitsandbytes" else real(name, *a))
     with pytest.raises(ConfigError, match="model.load_in_4bit: needs the bitsandbytes package"):
         quantization_config(ModelSpec("x", load_in_4bit=True))
+
+
+@pytest.mark.parametrize("flags, warned", [(set(), True), ({"avx2", "avx512_bf16"}, False), ({"amx_bf16"}, False)])
+def test_bf16_on_a_cpu_without_bf16_instructions_is_flagged(monkeypatch, caplog, flags, warned):
+    """bf16 autocast on a CPU is fast only with bf16 instructions; without them the run says it may be
+    slower than fp32 and names the key. fp32 stages and stages on a GPU are not flagged."""
+    from types import SimpleNamespace
+
+    import mpo.provenance
+    from llm.runner import warn_if_bf16_is_emulated
+
+    monkeypatch.setattr(mpo.provenance, "cpu_flags", lambda info=None: flags)
+    r = SimpleNamespace(stage_dir_name=lambda i: ["0-sft", "1-po", "2-po"][i])
+    configs = [SimpleNamespace(bf16=True, device=torch.device("cpu")), SimpleNamespace(bf16=False, device=torch.device("cpu")),
+               SimpleNamespace(bf16=True, device=torch.device("meta"))]
+    with caplog.at_level("WARNING", logger="llm"):
+        warn_if_bf16_is_emulated(r, configs)
+    messages = [m for m in caplog.messages if "bf16" in m]
+    assert bool(messages) == warned
+    if warned:
+        assert messages[0].startswith("0-sft:") and "training.precision=fp32" in messages[0]

@@ -502,3 +502,23 @@ def test_policy_forward_benchmark_compares_the_three_ways(tmp_path, capsys):
     for data in (bad, tmp_path / "missing.jsonl"):  # refused with exit 2, the file named
         assert benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data)]) == 2
         assert str(data) in capsys.readouterr().err
+
+
+def test_step_time_benchmark_times_every_trainer_and_a_second_precision(tmp_path, capsys):
+    """benchmarks/llm_step_time.py on its tiny Llama: every trainer timed, the ratios printed and written,
+    MPOTrainer(dpo) at the other precision beside the rest, and the host recorded."""
+    from conftest import benchmark_script
+
+    out = tmp_path / "steps.json"
+    rc = benchmark_script("llm_step_time").main(["--rows", "32", "--batch", "4", "--steps", "1", "--rounds", "1",
+                                                 "--hidden", "32", "--layers", "1", "--shared-prompt",
+                                                 "--other-precision", "bf16", "--json", str(out)])
+    assert rc == 0
+    printed = capsys.readouterr().out
+    assert "MPOTrainer(dpo) at bf16 / at fp32" in printed and "flags" in printed
+    res = json.loads(out.read_text())
+    assert set(res["median_step_ms"]) == {"trl-dpo", "mpo-dpo", "mpo-simpo", "mpo-dpo-shared", "mpo-dpo@bf16"}
+    assert res["precision"]["mpo-dpo@bf16"] == "bf16" and res["precision"]["trl-dpo"] == "fp32"
+    assert res["mpo_dpo_other_precision_over_mpo_dpo"] > 0 and res["mpo_dpo_over_trl_dpo"] > 0
+    assert "cpu_family_model" in res["machine"]
+    assert res["reference_forward_passes"]["mpo-simpo"] == 0  # reference-free: no reference pass

@@ -16,7 +16,7 @@ def test_machine_names_the_chip_its_caches_and_features():
     assert all(x.isdigit() for x in (family, model, stepping))
     assert m["cpu_caches"] and set(m["cpu_caches"]) <= {"L1d", "L1i", "L2", "L3", "L4"}
     assert all(size[:-1].isdigit() for size in m["cpu_caches"].values())
-    assert set(m["cpu_flags"]) <= {"avx2", "fma", "avx512f"}
+    assert set(m["cpu_flags"]) <= {"avx2", "fma", "avx512f", "avx512_bf16", "amx_bf16"}
 
 
 def test_run_info_is_json_and_names_versions_and_commit():
