@@ -330,3 +330,29 @@ def test_bf16_on_a_cpu_without_bf16_instructions_is_flagged(monkeypatch, caplog,
     assert bool(messages) == warned
     if warned:
         assert messages[0].startswith("0-sft:") and "training.precision=fp32" in messages[0]
+
+
+@pytest.mark.parametrize("precompute", [False, True])
+def test_bf16_trains_under_autocast_with_its_reference_in_bf16_too(work, tmp_path, precompute):
+    """training.precision bf16 on a CPU: the steps run under bf16 autocast (the losses leave fp32's after
+    the first step) with fp32 adapter weights, and the reference log-likelihoods, on the fly or precomputed,
+    come from the same bf16 forward: at the first step the policy is its reference and DPO's loss is log 2."""
+    from safetensors.torch import load_file
+
+    def run(precision):
+        out = tmp_path / f"{precision}-{precompute}"
+        r = H.tiny_recipe(work["model"], work["plain"], out, {"name": "dpo", "params": {"beta": 0.1}},
+                          [{"name": "po", "kind": "po", "max_steps": 3, "learning_rate": 3e-3}],
+                          model={"name_or_path": str(work["model"]), "dtype": "float32", "is_sft_checkpoint": True},
+                          training={"precision": precision, "logging_steps": 1, "shared_prompt": True,
+                                    "precompute_ref_log_probs": precompute})
+        llm.train(H.write_recipe(tmp_path / f"{precision}-{precompute}.yaml", r), show_progress=False)
+        weights = load_file(str(out / "adapter" / "adapter_model.safetensors"))
+        assert all(w.dtype == torch.float32 for w in weights.values())
+        return [m["loss"] for m in stage_logs(out, "po")]
+
+    fp32, bf16 = run("fp32"), run("bf16")
+    assert len(fp32) == len(bf16) == 3
+    assert abs(fp32[0] - math.log(2)) < 1e-6
+    assert abs(bf16[0] - math.log(2)) < (1e-6 if not precompute else 2e-3)  # precomputed: other batch shapes
+    assert bf16[1:] != fp32[1:] and all(abs(a - b) < 0.05 for a, b in zip(bf16, fp32))
