@@ -14,7 +14,8 @@ real one, a shipped name, a Hub id or a folder), the same LoRA settings and the 
     mpo-dpo     llm.MPOTrainer with mpo.objective("dpo")          (goal: <= 1.03 x trl-dpo)
     mpo-<free>  llm.MPOTrainer with a reference-free objective    (goal: <= 0.75 x dpo: no reference pass)
     mpo-dpo-shared  with ``--shared-prompt``: MPOTrainer(dpo, shared_prompt=True), each pair one row
-    mpo-dpo@P   with ``--other-precision P``: MPOTrainer(dpo) at precision P (the others at ``--precision``)
+    mpo-dpo@P   with ``--other-precision P``: MPOTrainer(dpo) at precision P (the others at ``--precision``),
+                and mpo-dpo-shared@P too with ``--shared-prompt``
 
 ``--precision bf16`` runs every step under bf16 autocast, as ``training.precision: bf16`` does (fp32
 weights and optimizer, bf16 matrix products); on a CPU it is fast only with bf16 instructions
@@ -128,14 +129,17 @@ def main(argv=None) -> int:
         trainers["mpo-dpo-shared"] = MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data,
                                                 processing_class=tok, peft_config=lora(),
                                                 objective=mpo.objective("dpo", beta=0.1), shared_prompt=True)
-    other = f"mpo-dpo@{args.other_precision}" if args.other_precision else None
-    if other:
-        trainers[other] = MPOTrainer(copy.deepcopy(base), args=config(args.other_precision), train_dataset=data,
-                                     processing_class=tok, peft_config=lora(), objective=mpo.objective("dpo", beta=0.1))
+    # at the other precision: MPOTrainer(dpo), and with --shared-prompt its shared-prompt twin too
+    others = {f"{n}@{args.other_precision}": n for n in ("mpo-dpo", "mpo-dpo-shared")
+              if args.other_precision and n in trainers}
+    for o, n in others.items():
+        trainers[o] = MPOTrainer(copy.deepcopy(base), args=config(args.other_precision), train_dataset=data,
+                                 processing_class=tok, peft_config=lora(), objective=mpo.objective("dpo", beta=0.1),
+                                 shared_prompt=n == "mpo-dpo-shared")
     names = list(trainers)
     free = names[2]
     device = "cuda" if torch.cuda.is_available() else "cpu"
-    precision = {n: args.other_precision if n == other else args.precision for n in names}
+    precision = {n: args.other_precision if n in others else args.precision for n in names}
 
     # One training step as Trainer.train runs it: training_step (forward, loss, backward, metrics), then
     # the optimizer and scheduler steps. Steps of the trainers alternate, in an order that rotates.
@@ -197,7 +201,7 @@ def main(argv=None) -> int:
         f"{free}_over_trl_dpo": ratio(free, "trl-dpo"),
         **({"mpo_dpo_shared_over_trl_dpo": ratio("mpo-dpo-shared", "trl-dpo"),
             "mpo_dpo_shared_over_mpo_dpo": ratio("mpo-dpo-shared", "mpo-dpo")} if args.shared_prompt else {}),
-        **({"mpo_dpo_other_precision_over_mpo_dpo": ratio(other, "mpo-dpo")} if other else {}),
+        "other_precision_over_precision": {o: ratio(o, n) for o, n in others.items()},
         "reference_forward_passes": {n: getattr(t, "reference_forward_passes", None) for n, t in trainers.items()},
         "rounds": args.rounds, "steps_per_round": args.steps,
     }
@@ -214,9 +218,8 @@ def main(argv=None) -> int:
     if args.shared_prompt:
         print(f"MPOTrainer(dpo, shared_prompt) / DPOTrainer:      {res['mpo_dpo_shared_over_trl_dpo']:.3f}")
         print(f"MPOTrainer(dpo, shared_prompt) / MPOTrainer(dpo): {res['mpo_dpo_shared_over_mpo_dpo']:.3f}")
-    if other:
-        print(f"MPOTrainer(dpo) at {args.other_precision} / at {args.precision}: "
-              f"{res['mpo_dpo_other_precision_over_mpo_dpo']:.3f}")
+    for o, n in others.items():
+        print(f"{n} at {args.other_precision} / at {args.precision}: {res['other_precision_over_precision'][o]:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     return 0

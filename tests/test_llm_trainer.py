@@ -515,10 +515,11 @@ def test_step_time_benchmark_times_every_trainer_and_a_second_precision(tmp_path
                                                  "--other-precision", "bf16", "--json", str(out)])
     assert rc == 0
     printed = capsys.readouterr().out
-    assert "MPOTrainer(dpo) at bf16 / at fp32" in printed and "flags" in printed
+    assert "mpo-dpo at bf16 / at fp32" in printed and "mpo-dpo-shared at bf16 / at fp32" in printed and "flags" in printed
     res = json.loads(out.read_text())
-    assert set(res["median_step_ms"]) == {"trl-dpo", "mpo-dpo", "mpo-simpo", "mpo-dpo-shared", "mpo-dpo@bf16"}
+    assert set(res["median_step_ms"]) == {"trl-dpo", "mpo-dpo", "mpo-simpo", "mpo-dpo-shared", "mpo-dpo@bf16",
+                                          "mpo-dpo-shared@bf16"}
     assert res["precision"]["mpo-dpo@bf16"] == "bf16" and res["precision"]["trl-dpo"] == "fp32"
-    assert res["mpo_dpo_other_precision_over_mpo_dpo"] > 0 and res["mpo_dpo_over_trl_dpo"] > 0
+    assert all(r > 0 for r in res["other_precision_over_precision"].values()) and res["mpo_dpo_over_trl_dpo"] > 0
     assert "cpu_family_model" in res["machine"]
     assert res["reference_forward_passes"]["mpo-simpo"] == 0  # reference-free: no reference pass
