@@ -4,7 +4,10 @@
 * ``compact``: TRL's padded rows, the head scoring only the completion positions
   (``llm.trainer.compact_scoring``, what MPOTrainer does on CPU);
 * ``shared``: one row per pair, its prompt computed once for both answers, compact scoring
-  (``llm.shared_prompt``, MPOTrainer with ``shared_prompt=True``).
+  (``llm.shared_prompt``, MPOTrainer with ``shared_prompt=True``);
+* ``shared-bf16``: ``shared`` under bf16 autocast (``training.precision: bf16``): not the same computation,
+  so it is left out of the exit-1 check and reported by its gradient's cosine with the first way's
+  gradient and the largest difference of a sequence's log-likelihood (nats).
 
     python benchmarks/policy_forward.py --data runs/bench_llm/ifeval_quick/data/base/train.jsonl
     python benchmarks/policy_forward.py --ways compact shared --data rows.jsonl --model HuggingFaceTB/SmolLM2-135M-Instruct
@@ -39,7 +42,8 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("HF_HUB_DISABLE_TELEMETRY", "1")
 os.environ.setdefault("TQDM_DISABLE", "1")
 
-WAYS = ("every", "compact", "shared")
+WAYS = ("every", "compact", "shared", "shared-bf16")
+EXACT = ("every", "compact", "shared")  # the same computation: held to the tolerances below
 LOSS_TOLERANCE, GRADIENT_TOLERANCE = 1e-5, 1e-4
 
 
@@ -57,7 +61,7 @@ def measure(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default="smollm2-135m-instruct", help="a shipped name, a Hub id or a folder")
     p.add_argument("--data", required=True, help="preference rows (JSON Lines of prompt/chosen/rejected)")
-    p.add_argument("--ways", nargs="+", choices=WAYS, default=list(WAYS), help="the first is the baseline")
+    p.add_argument("--ways", nargs="+", choices=WAYS, default=list(EXACT), help="the first is the baseline")
     p.add_argument("--batch", type=int, default=4, help="pairs per step")
     p.add_argument("--max-length", type=int, default=256)
     p.add_argument("--lora-r", type=int, default=16)
@@ -91,7 +95,8 @@ def measure(argv=None) -> int:
                        disable_tqdm=True, seed=0)
     lora = LoraConfig(r=args.lora_r, lora_alpha=2 * args.lora_r, target_modules="all-linear", lora_dropout=0.0)
     trainer = MPOTrainer(model, args=config, train_dataset=data, processing_class=tok, peft_config=lora,
-                         objective=mpo.objective("simpo"), shared_prompt="shared" in ways)  # both sides scored
+                         objective=mpo.objective("simpo"),
+                         shared_prompt=any(w.startswith("shared") for w in ways))  # both sides scored
     net = trainer.model
     net.train()
     params = [q for q in net.parameters() if q.requires_grad]
@@ -99,30 +104,39 @@ def measure(argv=None) -> int:
 
     def forward_backward(batch, way):
         net.zero_grad(set_to_none=True)
-        trainer.shared_prompt = way == "shared"
+        trainer.shared_prompt = way.startswith("shared")
         every = mock.patch.object(llm.trainer, "compact_scoring", contextlib.nullcontext)
+        # Trainer.train's accelerator wraps the forward in this autocast under training.precision: bf16
+        autocast = torch.autocast("cpu", dtype=torch.bfloat16, enabled=way.endswith("bf16"))
         t0 = time.perf_counter()
-        with every if way == "every" else contextlib.nullcontext():
+        with every if way == "every" else contextlib.nullcontext(), autocast:
             out = trainer.policy_forward(net, batch)
-        loss = -(out.log_probs * batch["completion_mask"][:, 1:]).sum()
+        per_sequence = (out.log_probs * batch["completion_mask"][:, 1:]).sum(-1)
+        loss = -per_sequence.sum()
         loss.backward()
-        return time.perf_counter() - t0, loss.detach().clone(), [q.grad.detach().clone() for q in params]
+        return (time.perf_counter() - t0, loss.detach().clone(), [q.grad.detach().clone() for q in params],
+                per_sequence.detach().clone())
 
     times = {w: [] for w in ways}
     loss_diff = {w: 0.0 for w in ways}
     grad_diff = {w: 0.0 for w in ways}
+    cosine = {w: 1.0 for w in ways}  # the lowest over the batches
+    nats = {w: 0.0 for w in ways}    # the largest difference of one sequence's log-likelihood
     tokens = []
     for r in range(args.rounds):
         for i, batch in enumerate(batches):
             k = (i + r) % len(ways)
             got = {}
             for way in ways[k:] + ways[:k]:
-                dt, loss, grads = forward_backward(batch, way)
+                dt, loss, grads, seqs = forward_backward(batch, way)
                 times[way].append(dt)
-                got[way] = (loss, grads)
-            l0, g0 = got[ways[0]]
+                got[way] = (loss, grads, seqs)
+            l0, g0, s0 = got[ways[0]]
             for way in ways[1:]:
-                l1, g1 = got[way]
+                l1, g1, s1 = got[way]
+                flat0, flat1 = torch.cat([a.flatten() for a in g0]), torch.cat([b.flatten() for b in g1])
+                cosine[way] = min(cosine[way], float(flat0 @ flat1 / (flat0.norm() * flat1.norm()).clamp(min=1e-30)))
+                nats[way] = max(nats[way], float((s1 - s0).abs().max()))
                 loss_diff[way] = max(loss_diff[way], float((l1 - l0).abs() / l0.abs().clamp(min=1e-30)))
                 grad_diff[way] = max(grad_diff[way], max(float((a - b).abs().max() / a.abs().max().clamp(min=1e-30))
                                                          for a, b in zip(g0, g1)))
@@ -135,16 +149,18 @@ def measure(argv=None) -> int:
             print(f"round {r + 1} batch {i + 1}: {tuple(batch['input_ids'].shape)} positions: padded {count['padded']}, "
                   f"real {count['real']}, packed {count['packed']}, completion {count['completion']}; {each}", flush=True)
     ratios = {w: statistics.median(t / t0 for t0, t in zip(times[ways[0]], times[w])) for w in ways[1:]}
-    same = all(loss_diff[w] <= LOSS_TOLERANCE and grad_diff[w] <= GRADIENT_TOLERANCE for w in ways[1:])
+    same = all(loss_diff[w] <= LOSS_TOLERANCE and grad_diff[w] <= GRADIENT_TOLERANCE for w in ways[1:] if w in EXACT)
     res = {"model": args.model, "data": args.data, "batch_pairs": args.batch, "lora_r": args.lora_r,
            "threads": torch.get_num_threads(), "machine": machine(), "ways": ways, "seconds": times,
            "tokens": tokens, f"over_{ways[0]}": ratios, "largest_loss_difference": loss_diff,
-           "largest_gradient_difference": grad_diff, "same_computation": same,
+           "largest_gradient_difference": grad_diff, "lowest_gradient_cosine": cosine,
+           "largest_sequence_log_likelihood_difference": nats, "same_computation": same,
            "shared_batches": {"packed": trainer.shared_prompt_batches[0], "kept_in_trl_layout": trainer.shared_prompt_batches[1]}}
     print()
     for w in ways[1:]:
         print(f"{w} / {ways[0]}: {ratios[w]:.3f} (median over {len(times[w])} batches); largest loss difference "
-              f"{loss_diff[w]:.1e} of the loss, gradient difference {grad_diff[w]:.1e} of the largest entry")
+              f"{loss_diff[w]:.1e} of the loss, gradient difference {grad_diff[w]:.1e} of the largest entry, "
+              f"gradient cosine {cosine[w]:.6f}, sequence log-likelihood {nats[w]:.3f} nats")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     return 0 if same else 1

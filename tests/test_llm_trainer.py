@@ -497,6 +497,15 @@ def test_policy_forward_benchmark_compares_the_three_ways(tmp_path, capsys):
     assert all(len(res["seconds"][w]) == 2 for w in ("every", "compact", "shared"))
     assert res["over_every"]["compact"] > 0 and res["over_every"]["shared"] > 0
     assert all(t["packed"] < t["padded"] for t in res["tokens"])  # the prompts computed once
+    assert res["lowest_gradient_cosine"]["shared"] > 1 - 1e-6
+    # bf16 autocast: another computation, reported by its fidelity and kept out of the exit-1 check
+    rc = benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data), "--batch", "4",
+                                                  "--batches", "2", "--rounds", "1", "--threads", "1", "--lora-r", "4",
+                                                  "--ways", "shared", "shared-bf16", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert rc == 0 and res["same_computation"] and "gradient cosine" in capsys.readouterr().out
+    assert 0.99 < res["lowest_gradient_cosine"]["shared-bf16"] < 1 - 1e-9
+    assert 0 < res["largest_sequence_log_likelihood_difference"]["shared-bf16"] < 1.0
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"prompt": "a", "chosen": "b", "rejected": "c"}\n{not json\n')
     for data in (bad, tmp_path / "missing.jsonl"):  # refused with exit 2, the file named
