@@ -23,7 +23,7 @@ weights and optimizer, bf16 matrix products); on a CPU it is fast only with bf16
 
 A step is what ``Trainer.train`` runs per optimizer step: ``training_step`` (forward passes, loss, backward,
 metrics) and the optimizer and scheduler steps. Steps of the trainers alternate one by one, in an
-order that rotates every step, so load from other processes on a shared machine falls on all three alike;
+order that rotates every step, so load from other processes on a shared machine falls on all of them alike;
 3 warm-up steps each are not timed. The printed ratios are medians over rounds of the per-round ratios of
 median step times. Nothing is downloaded.
 """
@@ -190,7 +190,7 @@ def main(argv=None) -> int:
         return statistics.median(x / y for x, y in zip(per_round[a], per_round[b]))
 
     res = {
-        "device": "cuda" if torch.cuda.is_available() else f"cpu ({torch.get_num_threads()} threads)",
+        "device": device if device == "cuda" else f"cpu ({torch.get_num_threads()} threads)",
         "machine": machine(), "precision": precision,
         "model": ({"name": args.model} if args.model else {"hidden": args.hidden, "layers": args.layers})
         | {"batch_pairs": args.batch, "lora_r": args.lora_r, "data": args.data or "tiny_lm.preference_rows"},
