@@ -116,9 +116,9 @@ class MPOTrainer(DPOTrainer):
         self.objective = as_objective(objective)
         self.shared_prompt = bool(shared_prompt)
         self.shared_prompt_batches = [0, 0]  # packed, kept in TRL's layout (a pair without a shared prompt)
-        if self.shared_prompt and not isinstance(model, str):  # before TRL's init, which may precompute
-            self._check_shared_prompt(model)
         loaded_by_trl = isinstance(model, str)
+        if self.shared_prompt and not loaded_by_trl:  # before TRL's init, which may precompute
+            self._check_shared_prompt(model)
         if args is not None:
             bad = []
             if list(args.loss_type) != ["sigmoid"] or args.loss_weights not in (None, [1.0]):
