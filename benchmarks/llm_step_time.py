@@ -16,6 +16,8 @@ real one, a shipped name, a Hub id or a folder), the same LoRA settings and the 
     mpo-dpo-shared  with ``--shared-prompt``: MPOTrainer(dpo, shared_prompt=True), each pair one row
     mpo-dpo@P   with ``--other-precision P``: MPOTrainer(dpo) at precision P (the others at ``--precision``),
                 and mpo-dpo-shared@P too with ``--shared-prompt``
+    <dpo>+sum-fp32  with ``--lora-sum-fp32``: mpo-dpo (mpo-dpo-shared with ``--shared-prompt``) with the LoRA
+                layers' sums in fp32 under autocast (``training.lora_sum_fp32``), timed against its twin
 
 ``--precision bf16`` runs every step under bf16 autocast, as ``training.precision: bf16`` does (fp32
 weights and optimizer, bf16 matrix products); on a CPU it is fast only with bf16 instructions
@@ -73,6 +75,8 @@ def main(argv=None) -> int:
     p.add_argument("--precision", choices=("fp32", "bf16"), default="fp32", help="every trainer's (autocast)")
     p.add_argument("--other-precision", choices=("fp32", "bf16"),
                    help="add MPOTrainer(dpo) at this precision, beside the others")
+    p.add_argument("--lora-sum-fp32", action="store_true",
+                   help="add MPOTrainer(dpo) with training.lora_sum_fp32 (shared prompts with --shared-prompt)")
     p.add_argument("--json", help="also write the measurements to this file")
     args = p.parse_args(argv)
 
@@ -136,6 +140,12 @@ def main(argv=None) -> int:
         trainers[o] = MPOTrainer(copy.deepcopy(base), args=config(args.other_precision), train_dataset=data,
                                  processing_class=tok, peft_config=lora(), objective=mpo.objective("dpo", beta=0.1),
                                  shared_prompt=n == "mpo-dpo-shared")
+    twin = "mpo-dpo-shared" if args.shared_prompt else "mpo-dpo"
+    if args.lora_sum_fp32:
+        trainers[f"{twin}+sum-fp32"] = MPOTrainer(copy.deepcopy(base), args=config(), train_dataset=data,
+                                                  processing_class=tok, peft_config=lora(),
+                                                  objective=mpo.objective("dpo", beta=0.1),
+                                                  shared_prompt=args.shared_prompt, lora_sum_fp32=True)
     names = list(trainers)
     free = names[2]
     device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -202,6 +212,7 @@ def main(argv=None) -> int:
         **({"mpo_dpo_shared_over_trl_dpo": ratio("mpo-dpo-shared", "trl-dpo"),
             "mpo_dpo_shared_over_mpo_dpo": ratio("mpo-dpo-shared", "mpo-dpo")} if args.shared_prompt else {}),
         "other_precision_over_precision": {o: ratio(o, n) for o, n in others.items()},
+        **({"lora_sum_fp32_over_plain": ratio(f"{twin}+sum-fp32", twin)} if args.lora_sum_fp32 else {}),
         "reference_forward_passes": {n: getattr(t, "reference_forward_passes", None) for n, t in trainers.items()},
         "rounds": args.rounds, "steps_per_round": args.steps,
     }
@@ -220,6 +231,8 @@ def main(argv=None) -> int:
         print(f"MPOTrainer(dpo, shared_prompt) / MPOTrainer(dpo): {res['mpo_dpo_shared_over_mpo_dpo']:.3f}")
     for o, n in others.items():
         print(f"{n} at {args.other_precision} / at {args.precision}: {res['other_precision_over_precision'][o]:.3f}")
+    if args.lora_sum_fp32:
+        print(f"{twin} with LoRA sums in fp32 / without: {res['lora_sum_fp32_over_plain']:.3f}")
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1) + "\n")
     return 0

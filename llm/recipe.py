@@ -128,6 +128,7 @@ class TrainingSpec:
     max_length: int | None = 2048
     gradient_checkpointing: bool = True
     precision: Literal["bf16", "fp16", "fp32"] = "bf16"
+    lora_sum_fp32: bool = False  # LoRA's correction added in fp32 under bf16/fp16 autocast (llm/lora_precision.py)
     optim: str = "adamw_torch"
     lr_scheduler_type: str = "cosine"
     warmup_ratio: float = 0.1

@@ -10,7 +10,9 @@ would compute the same numbers once per cell. ``precompute`` computes them once 
 exactly as a training run of ``recipe`` does it) and writes them as the columns ``ref_chosen_logps``
 and ``ref_rejected_logps``; ``llm.data`` keeps those columns and ``MPOTrainer`` then runs no reference
 forward. ``signature(recipe)`` says which runs may share them: the same start model, tokenizer, chat
-template, truncation, layout (``training.shared_prompt``) and precision (bf16 autocast rounds the logits).
+template, truncation, layout (``training.shared_prompt``) and precision (bf16 autocast rounds the logits;
+``training.lora_sum_fp32`` rounds them otherwise). With LoRA the start model is wrapped with the recipe's
+adapter (B = 0: it adds nothing), so the reference runs through the same layers as the training run's.
 """
 
 from __future__ import annotations
@@ -32,7 +34,8 @@ def signature(r) -> str:
            "tokenizer": to_dict(r.tokenizer), "max_length": t.max_length,
            "truncation_mode": t.extra.get("truncation_mode", "keep_start"),
            "shared_prompt": t.shared_prompt,  # the layout: the last float32 digits of the log-likelihoods
-           "precision": t.precision}  # bf16 autocast rounds the logits: other log-likelihoods than fp32
+           "precision": t.precision,  # bf16 autocast rounds the logits: other log-likelihoods than fp32
+           "lora_sum_fp32": t.lora_sum_fp32 and t.precision != "fp32" and r.peft is not None}
     return json.dumps(doc, sort_keys=True)
 
 
@@ -44,7 +47,7 @@ def precompute(recipe, overrides, data_in: Path, data_out: Path) -> dict:
     from trl import DPOConfig
 
     from .data import build_data
-    from .model import load_model, load_tokenizer
+    from .model import load_model, load_tokenizer, lora_config
     from .recipe import load_recipe
     from .trainer import MPOTrainer
 
@@ -63,7 +66,8 @@ def precompute(recipe, overrides, data_in: Path, data_out: Path) -> dict:
                      bf16=t.precision == "bf16", fp16=t.precision == "fp16", report_to="none", disable_tqdm=True,
                      **{k: v for k, v in t.extra.items() if k == "truncation_mode"})
     trainer = MPOTrainer(load_model(r.model), args=args, train_dataset=train_ds, processing_class=tokenizer,
-                         objective=mpo.objective("dpo"), shared_prompt=t.shared_prompt)
+                         peft_config=lora_config(r.peft) if r.peft is not None else None,
+                         objective=mpo.objective("dpo"), shared_prompt=t.shared_prompt, lora_sum_fp32=t.lora_sum_fp32)
     ds = trainer.train_dataset
     rows = [json.loads(line) for line in Path(data_in).read_text(encoding="utf-8").splitlines() if line.strip()]
     if len(ds) != len(rows):  # the trainer dropped rows (a prompt filling max_length): no safe alignment

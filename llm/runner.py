@@ -299,7 +299,8 @@ def train_stage(run: LLMRun, i: int, model, callbacks=(), show_progress: bool = 
     trainer = MPOTrainer(model, ref_model=ref_model, args=args, train_dataset=run.train_ds, eval_dataset=run.eval_ds,
                          processing_class=run.tokenizer, peft_config=peft_config,
                          callbacks=[mlog.callback, *callbacks], objective=obj,
-                         shared_prompt=r.stage_training(i).shared_prompt)
+                         shared_prompt=r.stage_training(i).shared_prompt,
+                         lora_sum_fp32=r.stage_training(i).lora_sum_fp32)
     if not show_progress:
         from transformers.trainer_callback import PrinterCallback, ProgressCallback
 

@@ -19,7 +19,9 @@ TRL 1.x has no loss hook, so ``compute_loss`` is overridden (FACTS.md, "TRL 1.x"
 * with ``shared_prompt=True`` each pair is one row, its prompt computed once for both answers
   (``llm.shared_prompt``): the same log-likelihoods on about 0.6-0.75 of the positions;
 * an objective that never reads the rejected side (``chosen_only``: SFT, and so every ``kind: sft``
-  stage) forwards the chosen rows alone.
+  stage) forwards the chosen rows alone;
+* with ``lora_sum_fp32=True`` the LoRA layers add their correction in fp32 under bf16 autocast
+  (``llm.lora_precision``), which plain autocast partly rounds away.
 
 Logged metrics: TRL's (rewards/chosen, rewards/rejected, rewards/accuracies, rewards/margins,
 logps/chosen, logps/rejected, logits/chosen, logits/rejected, entropy, mean_token_accuracy,
@@ -48,6 +50,7 @@ from trl.trainer import utils as _trl_utils
 
 import mpo
 from llm import shared_prompt as _shared
+from llm.lora_precision import keep_lora_sums_fp32
 from mpo.errors import ConfigError, NonFiniteError
 
 log = logging.getLogger("llm")
@@ -73,6 +76,23 @@ def compact_scoring():
         yield
         return
     with mock.patch.object(_trl_utils, "_use_triton", lambda device: device.type == "cpu" or choose(device)):
+        yield
+
+
+@contextlib.contextmanager
+def _lora_sums_fp32(model):
+    """``lora_sum_fp32`` (``llm.lora_precision``): a PEFT model's LoRA layers hooked now; one that TRL wraps
+    inside DPOTrainer's init, hooked as it is wrapped, before TRL may precompute reference log-likelihoods."""
+    if is_peft_model(model):
+        keep_lora_sums_fp32(model)
+    original = _dpo_module.get_peft_model
+
+    def wrap_and_hook(*a, **kw):
+        wrapped = original(*a, **kw)
+        keep_lora_sums_fp32(wrapped)
+        return wrapped
+
+    with mock.patch.object(_dpo_module, "get_peft_model", wrap_and_hook):
         yield
 
 
@@ -112,7 +132,7 @@ class MPOTrainer(DPOTrainer):
     def __init__(self, model, ref_model=None, args: DPOConfig | None = None, data_collator=None, train_dataset=None,
                  eval_dataset=None, processing_class=None, compute_metrics=None, callbacks=None,
                  optimizers=(None, None), quantization_config=None, peft_config=None, *, objective,
-                 shared_prompt: bool = False):
+                 shared_prompt: bool = False, lora_sum_fp32: bool = False):
         self.objective = as_objective(objective)
         self.shared_prompt = bool(shared_prompt)
         self.shared_prompt_batches = [0, 0]  # packed, kept in TRL's layout (a pair without a shared prompt)
@@ -151,7 +171,8 @@ class MPOTrainer(DPOTrainer):
                 return original(*a, **kw)
 
             patch = mock.patch.object(_dpo_module, "create_model_from_path", create_policy_only)
-        with patch:
+        lora_sums = _lora_sums_fp32(model) if lora_sum_fp32 else contextlib.nullcontext()
+        with patch, lora_sums:
             super().__init__(model, ref_model=ref_model, args=args, data_collator=data_collator,
                              train_dataset=train_dataset, eval_dataset=eval_dataset, processing_class=processing_class,
                              compute_metrics=compute_metrics, callbacks=callbacks, optimizers=optimizers,

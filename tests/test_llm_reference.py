@@ -68,3 +68,8 @@ def test_the_signature_tells_apart_what_changes_the_log_likelihoods(tmp_path):
                                           "stages.0.learning_rate=0.1"])) == base
     for change in ("training.precision=bf16", "training.shared_prompt=true", "training.max_length=7"):
         assert signature(load_recipe(recipe, [change])) != base, change
+    # LoRA's sums in fp32 change the log-likelihoods only under autocast
+    assert signature(load_recipe(recipe, ["training.precision=fp32", "training.lora_sum_fp32=true"])) == \
+        signature(load_recipe(recipe, ["training.precision=fp32"]))
+    bf16 = signature(load_recipe(recipe, ["training.precision=bf16"]))
+    assert signature(load_recipe(recipe, ["training.precision=bf16", "training.lora_sum_fp32=true"])) != bf16

@@ -332,11 +332,12 @@ def test_bf16_on_a_cpu_without_bf16_instructions_is_flagged(monkeypatch, caplog,
         assert messages[0].startswith("0-sft:") and "training.precision=fp32" in messages[0]
 
 
-@pytest.mark.parametrize("precompute", [False, True])
-def test_bf16_trains_under_autocast_with_its_reference_in_bf16_too(work, tmp_path, precompute):
+@pytest.mark.parametrize("precompute, sum_fp32", [(False, False), (True, False), (False, True), (True, True)])
+def test_bf16_trains_under_autocast_with_its_reference_in_bf16_too(work, tmp_path, precompute, sum_fp32):
     """training.precision bf16 on a CPU: the steps run under bf16 autocast (the losses leave fp32's after
     the first step) with fp32 adapter weights, and the reference log-likelihoods, on the fly or precomputed,
-    come from the same bf16 forward: at the first step the policy is its reference and DPO's loss is log 2."""
+    come from the same bf16 forward: at the first step the policy is its reference and DPO's loss is log 2.
+    With training.lora_sum_fp32 the same holds (the reference runs through the same hooked layers)."""
     from safetensors.torch import load_file
 
     def run(precision):
@@ -345,7 +346,7 @@ def test_bf16_trains_under_autocast_with_its_reference_in_bf16_too(work, tmp_pat
                           [{"name": "po", "kind": "po", "max_steps": 3, "learning_rate": 3e-3}],
                           model={"name_or_path": str(work["model"]), "dtype": "float32", "is_sft_checkpoint": True},
                           training={"precision": precision, "logging_steps": 1, "shared_prompt": True,
-                                    "precompute_ref_log_probs": precompute})
+                                    "precompute_ref_log_probs": precompute, "lora_sum_fp32": sum_fp32})
         llm.train(H.write_recipe(tmp_path / f"{precision}-{precompute}.yaml", r), show_progress=False)
         weights = load_file(str(out / "adapter" / "adapter_model.safetensors"))
         assert all(w.dtype == torch.float32 for w in weights.values())

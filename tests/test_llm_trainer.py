@@ -144,6 +144,34 @@ def test_dpo_matches_trl_with_lora(base, tok, rows):
     assert "objective/margin" in mb
 
 
+def _lora_output_dtype(model):
+    """The dtype a LoRA layer of ``model`` returns under bf16 autocast."""
+    from peft.tuners.lora import LoraLayer
+
+    layer = next(m for m in model.modules() if isinstance(m, LoraLayer) and hasattr(m.get_base_layer(), "in_features"))
+    with torch.no_grad(), torch.autocast("cpu", dtype=torch.bfloat16):
+        return layer(torch.randn(2, layer.get_base_layer().in_features)).dtype
+
+
+def test_lora_sum_fp32_hooks_the_model_trl_wraps_and_one_given_wrapped(base, tok, rows):
+    """lora_sum_fp32: the LoRA layers TRL makes (hooked as they are made, before any precompute) and those of
+    a PEFT model passed in return fp32 under bf16 autocast; without it, bf16 (PEFT's own behaviour). The
+    fp32 loss is unchanged: the hooks act only under autocast."""
+    from peft import get_peft_model
+
+    plain = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok, peft_config=lora(),
+                       objective=mpo.objective("dpo"))
+    hooked = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok, peft_config=lora(),
+                        objective=mpo.objective("dpo"), lora_sum_fp32=True)
+    given = MPOTrainer(get_peft_model(copy.deepcopy(base), lora()), args=cfg(), train_dataset=rows, processing_class=tok,
+                       objective=mpo.objective("dpo"), lora_sum_fp32=True)
+    assert _lora_output_dtype(plain.model) == torch.bfloat16
+    assert _lora_output_dtype(hooked.model) == _lora_output_dtype(given.model) == torch.float32
+    perturb_lora(plain.model, hooked.model)
+    batch = first_batch(plain)
+    assert_same(*loss_and_grads(plain, batch), *loss_and_grads(hooked, batch), tol=0.0)
+
+
 def test_dpo_matches_trl_with_reference_model(base, tok, rows):
     ref = perturbed_copy(base)
     a = DPOTrainer(copy.deepcopy(base), ref_model=copy.deepcopy(ref), args=cfg(beta=0.2), train_dataset=rows,
@@ -506,11 +534,34 @@ def test_policy_forward_benchmark_compares_the_three_ways(tmp_path, capsys):
     assert rc == 0 and res["same_computation"] and "gradient cosine" in capsys.readouterr().out
     assert 0.99 < res["lowest_gradient_cosine"]["shared-bf16"] < 1 - 1e-9
     assert 0 < res["largest_sequence_log_likelihood_difference"]["shared-bf16"] < 1.0
+    # a trained adapter (B != 0): what it does to the pairs' margins, each way, as a share of fp32's
+    adapter = _trained_adapter(model, tmp_path / "adapter")
+    rc = benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data), "--batch", "4",
+                                                  "--batches", "2", "--rounds", "1", "--threads", "1", "--adapter",
+                                                  str(adapter), "--ways", "shared", "shared-bf16", "shared-bf16-sum-fp32",
+                                                  "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert rc == 0 and "adapter's effect on the pair margins, shared-bf16-sum-fp32" in capsys.readouterr().out
+    effect = res["adapter_margin_effect"]
+    assert all(len(effect[w]) == 8 for w in effect) and any(abs(v) > 1e-3 for v in effect["shared"])
+    assert effect["shared-bf16"] != effect["shared-bf16-sum-fp32"]  # the sums' precision changes the forward
     bad = tmp_path / "bad.jsonl"
     bad.write_text('{"prompt": "a", "chosen": "b", "rejected": "c"}\n{not json\n')
     for data in (bad, tmp_path / "missing.jsonl"):  # refused with exit 2, the file named
         assert benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data)]) == 2
         assert str(data) in capsys.readouterr().err
+
+
+def _trained_adapter(model_dir, out):
+    """A LoRA adapter (r 4, every linear layer) on the tiny model with random B: it changes the outputs."""
+    from peft import get_peft_model
+    from transformers import AutoModelForCausalLM
+
+    net = get_peft_model(AutoModelForCausalLM.from_pretrained(model_dir),
+                         LoraConfig(r=4, lora_alpha=8, target_modules="all-linear", lora_dropout=0.0))
+    perturb_lora(net)
+    net.save_pretrained(out)
+    return out
 
 
 def test_step_time_benchmark_times_every_trainer_and_a_second_precision(tmp_path, capsys):
@@ -532,3 +583,9 @@ def test_step_time_benchmark_times_every_trainer_and_a_second_precision(tmp_path
     assert all(r > 0 for r in res["other_precision_over_precision"].values()) and res["mpo_dpo_over_trl_dpo"] > 0
     assert "cpu_family_model" in res["machine"]
     assert res["reference_forward_passes"]["mpo-simpo"] == 0  # reference-free: no reference pass
+    rc = benchmark_script("llm_step_time").main(["--rows", "32", "--batch", "4", "--steps", "1", "--rounds", "1",
+                                                 "--hidden", "32", "--layers", "1", "--precision", "bf16",
+                                                 "--lora-sum-fp32", "--json", str(out)])
+    res = json.loads(out.read_text())
+    assert rc == 0 and "mpo-dpo with LoRA sums in fp32 / without" in capsys.readouterr().out
+    assert "mpo-dpo+sum-fp32" in res["median_step_ms"] and res["lora_sum_fp32_over_plain"] > 0
