@@ -44,7 +44,7 @@ from mpo.statistics import mean_se
 from .build import outputs, write_jsonl
 from .ifeval_build import build, model_identity, setting_rows
 from .ifeval_recipe import IFEvalBenchRecipe, resolved, sft_row
-from .run import _quiet_libraries, _slug, cell_dir, train_cell
+from .run import _quiet_libraries, cell_dir, cell_name, cell_overrides, check_finished_cell, train_cell
 
 log = logging.getLogger("mpo.bench_llm")
 ACCURACIES = ("prompt_level_strict", "instruction_level_strict", "prompt_level_loose", "instruction_level_loose")
@@ -105,9 +105,10 @@ def run(recipe: IFEvalBenchRecipe, source: str | None = None, workers: int = 1, 
     jobs = [(row, s, k, cell_dir(folder.path, row.label, s.name, k), shared.get((row.label, s.name), data_paths[s.name]))
             for row, s, k in cells]
     results: dict[int, tuple] = {}  # cell index -> (seconds per stage, failure or None, ifeval.json), as cells finish
-    for i, (_, _, _, cell, _) in enumerate(jobs):  # a resumed run: what earlier runs finished, read once
+    for i, (row, s, k, cell, data) in enumerate(jobs):  # a resumed run: what earlier runs finished, read once
         t = finished_cell(cell)
         if t is not None:
+            check_finished_cell(row, cell, cell_overrides(row, s, k, cell, Path(r.model), data, r.seed))
             results[i] = (t, None, json.loads((cell / "ifeval.json").read_text()))
     todo = [i for i in range(len(jobs)) if wanted[i] and i not in results]
     bar = tqdm(total=len(results) + len(todo), initial=len(results), desc="bench-llm cells", unit="cell",
@@ -351,9 +352,9 @@ def run_cell(r: IFEvalBenchRecipe, row, setting, k: int, cell: Path, data: Path,
 
     import torch
 
-    name = f"{_slug(row.label)}-{setting.name}-seed-{k}"
+    name = cell_name(row, setting, k)
     t0 = time.perf_counter()
-    failure = train_cell(row, cell, Path(r.model), data, name, r.seed + k)
+    failure = train_cell(row, cell, cell_overrides(row, setting, k, cell, Path(r.model), data, r.seed))
     t = {"train": time.perf_counter() - t0}
     if failure is not None:
         return t, failure

@@ -183,11 +183,13 @@ def run_cell(r: LLMBenchRecipe, row, setting, k: int, cell: Path, start_model: P
     """One cell: ``mpo train``, then generation and judging; (seconds per stage, failure or None). The
     seconds are those of the run that did the work (``timing.json``), also when a rerun finds it done."""
     timing_file = cell / "timing.json"
+    overrides = cell_overrides(row, setting, k, cell, start_model, data, r.seed)
     if timing_file.is_file() and is_done(cell):
+        check_finished_cell(row, cell, overrides)
         return json.loads(timing_file.read_text()), None
-    name = f"{_slug(row.label)}-{setting.name}-seed-{k}"
+    name = cell_name(row, setting, k)
     t0 = time.perf_counter()
-    failure = train_cell(row, cell, start_model, data, name, r.seed + k)
+    failure = train_cell(row, cell, overrides)
     t = {"train": time.perf_counter() - t0}
     if failure is not None:
         return t, failure
@@ -201,17 +203,45 @@ def run_cell(r: LLMBenchRecipe, row, setting, k: int, cell: Path, start_model: P
     return t, None
 
 
-def train_cell(row, cell: Path, start_model: Path, data: Path, name: str, seed: int) -> dict | None:
-    """``mpo train`` of one cell; None when it finished, else where and why it stopped on a non-finite value
-    (the cell's FAILED marker; a rerun of the grid reads it instead of training again)."""
+def cell_name(row, setting, k: int) -> str:
+    """A cell's run name: its row, setting and seed index."""
+    return f"{_slug(row.label)}-{setting.name}-seed-{k}"
+
+
+def cell_overrides(row, setting, k: int, cell: Path, start_model: Path, data: Path, seed: int) -> list[str]:
+    """What ``mpo train`` of one cell puts on its row's recipe: the start model, the setting's data, the
+    cell's folder, its run name and its seed (the grid's seed plus the cell's seed index)."""
+    return [*row.overrides, f"model.name_or_path={start_model}", f"data.train.0.name={data}", f"output_dir={cell}",
+            f"name={cell_name(row, setting, k)}", f"seed={seed + k}"]
+
+
+def check_finished_cell(row, cell: Path, overrides: list[str]) -> None:
+    """A finished cell was trained from its row's recipe as that recipe reads now; else refused, naming the
+    cell, the recipe file and the keys that differ (a grid resumed after a recipe file changed, a shared
+    ``_base.yaml`` say, would otherwise mix cells of two recipes in one table)."""
+    from llm.recipe import load_recipe, resolved
+    from mpo.errors import ConfigError
+    from mpo.recipe import dump_yaml
+    from mpo.run_folder import check_same_recipe
+
+    try:
+        check_same_recipe(cell, dump_yaml(resolved(load_recipe(row.recipe, overrides), str(row.recipe))))
+    except ConfigError as e:
+        raise ConfigError(f"{e}. The row {row.label!r} ({row.recipe}) has changed since this cell finished: run the "
+                          f"grid into another folder (name=...), or restore the recipe") from None
+
+
+def train_cell(row, cell: Path, overrides: list[str]) -> dict | None:
+    """``mpo train`` of one cell (``cell_overrides`` on its row's recipe); None when it finished, else where
+    and why it stopped on a non-finite value (the cell's FAILED marker; a rerun of the grid reads it
+    instead of training again)."""
     from llm.runner import train
     from mpo.errors import NonFiniteError
     from mpo.run_folder import read_failed
 
     if read_failed(cell) is None:
         try:
-            train(row.recipe, [*row.overrides, f"model.name_or_path={start_model}", f"data.train.0.name={data}",
-                               f"output_dir={cell}", f"name={name}", f"seed={seed}"], show_progress=False)
+            train(row.recipe, overrides, show_progress=False)
             return None
         except NonFiniteError:
             pass

@@ -284,15 +284,20 @@ def _workers_checks(args: list[str], out: Path, tmp_path: Path):
 
 
 def _generation_batch_checks(capsys):
-    """benchmarks/generation_batch.py: a line per batch size, its rate against the first and the answers
-    that differ from the first's, on the real model (the first against itself: none)."""
+    """benchmarks/generation_batch.py: a line per (dtype, batch size), its rate against the first and the
+    answers and strict verdicts that differ from the first's, on the real model (the first against
+    itself: none); bf16 weights beside fp32."""
     capsys.readouterr()
-    assert benchmark_script("generation_batch").main(["--prompts", "3", "--batch-sizes", "1", "3", "--max-new-tokens", "8"]) == 0
+    assert benchmark_script("generation_batch").main(["--prompts", "3", "--batch-sizes", "1", "3", "--max-new-tokens", "8",
+                                                      "--dtypes", "float32", "bfloat16"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    assert "3 prompts, 8 new tokens" in lines[0] and len(lines) == 3
-    one, three = (json.loads(x) for x in lines[1:])
-    assert one["batch_size"] == 1 and one["rate_vs_1"] == 1.0 and one["answers_differing_from_1"] == 0
-    assert three["batch_size"] == 3 and 0 <= three["answers_differing_from_1"] <= 3 and three["new_tokens"] > 0
+    assert "3 prompts, 8 new tokens" in lines[0] and len(lines) == 5
+    one, three, bf16_one, _ = (json.loads(x) for x in lines[1:])
+    assert (one["dtype"], one["batch_size"], one["rate_vs_float32@1"]) == ("float32", 1, 1.0)
+    assert one["answers_differing_from_float32@1"] == 0 and one["verdicts_differing_from_float32@1"] == 0
+    assert three["batch_size"] == 3 and 0 <= three["answers_differing_from_float32@1"] <= 3 and three["new_tokens"] > 0
+    assert bf16_one["dtype"] == "bfloat16" and 0 <= bf16_one["verdicts_differing_from_float32@1"] <= 3
+    assert 0 <= one["prompt_strict"] <= 100
 
 
 def _answer_length_checks(out: Path, capsys):

@@ -322,3 +322,27 @@ def test_the_pool_cache_key_follows_the_generator_recipes_values_not_its_text(tm
 def _write(path: Path, text: str) -> Path:
     path.write_text(text)
     return path
+
+
+def test_a_finished_cell_whose_row_recipe_changed_is_refused_on_resume(tmp_path):
+    """A grid resumed after its row's recipe changed (a shared _base.yaml edited, say) would mix cells of two
+    recipes in one table: the finished cell is checked against the row's recipe as it reads now."""
+    from types import SimpleNamespace
+
+    from bench_llm.run import cell_overrides, check_finished_cell
+    from llm.recipe import load_recipe, resolved
+    from mpo.errors import ConfigError
+    from mpo.recipe import dump_yaml
+
+    row = SimpleNamespace(recipe=str(ROOT / "recipes/llm/smollm2/dpo.yaml"), label="DPO", overrides=[])
+    setting, cell = SimpleNamespace(name="base"), tmp_path / "cells" / "dpo" / "base" / "seed-1"
+    overrides = cell_overrides(row, setting, 1, cell, tmp_path / "model", tmp_path / "train.jsonl", seed=0)
+    assert overrides[-2:] == ["name=dpo-base-seed-1", "seed=1"]
+    cell.mkdir(parents=True)
+    (tmp_path / "train.jsonl").write_text('{"prompt": "a", "chosen": "b", "rejected": "c"}\n')
+    (cell / "resolved_recipe.yaml").write_text(dump_yaml(resolved(load_recipe(row.recipe, overrides), row.recipe)))
+    check_finished_cell(row, cell, overrides)  # the same recipe: nothing to say
+    changed = SimpleNamespace(**{**vars(row), "overrides": ["training.lora_sum_fp32=false"]})
+    with pytest.raises(ConfigError, match=r"lora_sum_fp32.*The row 'DPO' .*dpo.yaml\) has changed since this cell finished"):
+        check_finished_cell(changed, cell, cell_overrides(changed, setting, 1, cell, tmp_path / "model",
+                                                           tmp_path / "train.jsonl", seed=0))
