@@ -322,6 +322,7 @@ def train_stage(run: LLMRun, i: int, model, callbacks=(), show_progress: bool = 
                "resumed_from_step": step if resume is not None else None}
     if run.eval_ds is not None:
         summary["eval"] = trainer.evaluate()
+    trainer.remove_lora_sum_hooks()  # the next stage hooks its model if it asks for it
     _save_weights(trainer, sdir / ("adapter" if r.peft is not None else "model"), run.main)
     if run.main:
         mark_done(sdir, **summary)

@@ -80,16 +80,17 @@ def compact_scoring():
 
 
 @contextlib.contextmanager
-def _lora_sums_fp32(model):
+def _lora_sums_fp32(model, handles: list):
     """``lora_sum_fp32`` (``llm.lora_precision``): a PEFT model's LoRA layers hooked now; one that TRL wraps
-    inside DPOTrainer's init, hooked as it is wrapped, before TRL may precompute reference log-likelihoods."""
+    inside DPOTrainer's init, hooked as it is wrapped, before TRL may precompute reference log-likelihoods.
+    The hooks' handles are appended to ``handles``."""
     if is_peft_model(model):
-        keep_lora_sums_fp32(model)
+        handles += keep_lora_sums_fp32(model)
     original = _dpo_module.get_peft_model
 
     def wrap_and_hook(*a, **kw):
         wrapped = original(*a, **kw)
-        keep_lora_sums_fp32(wrapped)
+        handles.extend(keep_lora_sums_fp32(wrapped))
         return wrapped
 
     with mock.patch.object(_dpo_module, "get_peft_model", wrap_and_hook):
@@ -171,7 +172,9 @@ class MPOTrainer(DPOTrainer):
                 return original(*a, **kw)
 
             patch = mock.patch.object(_dpo_module, "create_model_from_path", create_policy_only)
-        lora_sums = _lora_sums_fp32(model) if lora_sum_fp32 else contextlib.nullcontext()
+        # the hooks stay on the model until remove_lora_sum_hooks: a next stage that does not ask for them
+        self.lora_sum_hooks: list = []
+        lora_sums = _lora_sums_fp32(model, self.lora_sum_hooks) if lora_sum_fp32 else contextlib.nullcontext()
         with patch, lora_sums:
             super().__init__(model, ref_model=ref_model, args=args, data_collator=data_collator,
                              train_dataset=train_dataset, eval_dataset=eval_dataset, processing_class=processing_class,
@@ -186,6 +189,12 @@ class MPOTrainer(DPOTrainer):
         self.reference_forward_passes = 0  # counted, so tests and benchmarks can see what ran
         self._step_loss = 0.0  # this optimizer step's loss, summed over its micro-batches
         self._totals_of = None  # the TrainerState the stage totals were last read from
+
+    def remove_lora_sum_hooks(self) -> None:
+        """Undo ``lora_sum_fp32`` on the model (a stage passes its model on to the next, which decides anew)."""
+        for handle in self.lora_sum_hooks:
+            handle.remove()
+        self.lora_sum_hooks.clear()
 
     @staticmethod
     def _check_shared_prompt(model):

@@ -156,7 +156,7 @@ def _lora_output_dtype(model):
 def test_lora_sum_fp32_hooks_the_model_trl_wraps_and_one_given_wrapped(base, tok, rows):
     """lora_sum_fp32: the LoRA layers TRL makes (hooked as they are made, before any precompute) and those of
     a PEFT model passed in return fp32 under bf16 autocast; without it, bf16 (PEFT's own behaviour). The
-    fp32 loss is unchanged: the hooks act only under autocast."""
+    fp32 loss is unchanged: the hooks act only under autocast. remove_lora_sum_hooks undoes them."""
     from peft import get_peft_model
 
     plain = MPOTrainer(copy.deepcopy(base), args=cfg(), train_dataset=rows, processing_class=tok, peft_config=lora(),
@@ -170,6 +170,8 @@ def test_lora_sum_fp32_hooks_the_model_trl_wraps_and_one_given_wrapped(base, tok
     perturb_lora(plain.model, hooked.model)
     batch = first_batch(plain)
     assert_same(*loss_and_grads(plain, batch), *loss_and_grads(hooked, batch), tol=0.0)
+    given.remove_lora_sum_hooks()  # a stage done: the model goes on to the next stage unhooked
+    assert _lora_output_dtype(given.model) == torch.bfloat16 and not given.lora_sum_hooks
 
 
 def test_dpo_matches_trl_with_reference_model(base, tok, rows):
