@@ -2,8 +2,8 @@
 # every Table 2 objective, TA-MPO (1)(2)(3), SFT on the chosen answers and the two objectives
 # discovered on the MuJoCo bench (CPO's coefficients, and the learned 1S-MPO), on three settings (the
 # checkers' labels, 30% of them flipped, and a judge biased to length), two seeds, at the quick
-# preset's prompts (120 training, 100 held out): 66 cells, about 3.5 h with two cells at once on 2 CPU
-# cores with avx512_bf16 (--workers 2; about 5.5 min a cell on base and noisy, 59 pairs, and 8.5 on
+# preset's prompts (120 training, 100 held out): 66 cells, about 3.6 h with two cells at once on 2 CPU
+# cores with avx512_bf16 (--workers 2; about 5.5 min a cell on base and noisy, 59 pairs, and 9 on
 # length, 120 pairs, one thread each; 8.8 h in fp32 before the trainer scored only completions and
 # computed each prompt once). Resumable per cell (run the same command again after an interruption);
 # cells run seed 0 first, and ifeval.md is rewritten after each one (marked partial until DONE).
