@@ -97,12 +97,15 @@ def measure(argv=None) -> int:
 
     torch.set_num_threads(args.threads)
     data = prepare_dataset(DatasetSpec(name=args.data), seed=0, shuffle=False)  # checked row by row, before the model loads
+    adapter = adapter_folder(Path(args.adapter)) if args.adapter else None  # checked before the model loads too
     fix = "pass a shipped name, a folder, or a Hub id with the Hub reachable"
     tok = load_tokenizer(args.model, "--model", fix)
     model = load_causal_lm(args.model, "--model", fix, dtype=torch.float32)
     lora = LoraConfig(r=args.lora_r, lora_alpha=2 * args.lora_r, target_modules="all-linear", lora_dropout=0.0)
-    if args.adapter:
-        model, lora = trained_adapter(model, Path(args.adapter)), None
+    if adapter is not None:
+        from peft import PeftModel
+
+        model, lora = PeftModel.from_pretrained(model, str(adapter), is_trainable=True), None
     config = DPOConfig(output_dir=tempfile.mkdtemp(prefix="mpo-bench-"), per_device_train_batch_size=args.batch,
                        max_length=args.max_length, report_to="none", save_strategy="no", use_cpu=True,
                        disable_tqdm=True, seed=0)
@@ -208,17 +211,15 @@ def measure(argv=None) -> int:
     return 0 if same else 1
 
 
-def trained_adapter(model, path: Path):
-    """``model`` with the trained LoRA adapter at ``path`` (a run folder's adapter/, or the folder), trainable."""
-    from peft import PeftModel
-
+def adapter_folder(path: Path) -> Path:
+    """The PEFT adapter folder ``--adapter`` names: a run folder's adapter/, or the folder itself."""
     from mpo.errors import ConfigError
 
     folder = path / "adapter" if (path / "adapter").is_dir() else path
     if not (folder / "adapter_config.json").is_file():
         raise ConfigError(f"--adapter {path}: no adapter_config.json there or in its adapter/; pass an mpo train run "
                           f"folder or a PEFT adapter folder")
-    return PeftModel.from_pretrained(model, str(folder), is_trainable=True)
+    return folder
 
 
 if __name__ == "__main__":

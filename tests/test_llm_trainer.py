@@ -552,6 +552,12 @@ def test_policy_forward_benchmark_compares_the_three_ways(tmp_path, capsys):
     for data in (bad, tmp_path / "missing.jsonl"):  # refused with exit 2, the file named
         assert benchmark_script("policy_forward").main(["--model", str(model), "--data", str(data)]) == 2
         assert str(data) in capsys.readouterr().err
+    # an --adapter folder without an adapter: refused with exit 2 before the model loads, the folder named
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert benchmark_script("policy_forward").main(["--model", str(tmp_path / "no-model"), "--data",
+                                                    str(tmp_path / "rows.jsonl"), "--adapter", str(empty)]) == 2
+    assert f"--adapter {empty}: no adapter_config.json" in capsys.readouterr().err
 
 
 def _trained_adapter(model_dir, out):
